@@ -1,0 +1,156 @@
+"""The ``dsrl`` command line: fit, plot, learn, demo.
+
+This module (with ``experiments/``) is the only place that parses arguments or
+draws progress bars; the library functions it calls take plain arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _parse_demos(text: str | None):
+    if text is None or text == "all":
+        return None
+    try:
+        return [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise SystemExit(f"dsrl: --demos must be comma-separated integers, got {text!r}") \
+            from None
+
+
+def cmd_fit(args) -> int:
+    from .demos import load_lasa
+    from .policy import GmrPolicy
+
+    demos = load_lasa(args.shape, demos=_parse_demos(args.demos), n_samples=args.n_samples,
+                      scale=args.scale)
+    policy = GmrPolicy.fit(demos, args.components, seed=args.seed)
+    out = Path(args.out)
+    policy.save(out)
+    demos.save(out.with_name(out.stem + "_demos.npz"))
+    meta = dict(shape=args.shape, demos=_parse_demos(args.demos), components=args.components,
+                seed=args.seed, units=demos.units, scale=args.scale, n_samples=args.n_samples)
+    out.with_name(out.stem + ".json").write_text(json.dumps(meta, indent=2))
+    print(f"wrote {out} ({policy})")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from .demos import Demonstrations
+    from .plotting import plot_policy
+    from .policy import GmrPolicy
+
+    path = Path(args.policy)
+    policy = GmrPolicy.load(path)
+    demos_path = path.with_name(path.stem + "_demos.npz")
+    demos = Demonstrations.load(demos_path) if demos_path.is_file() else None
+    out = Path(args.out) if args.out else path.with_suffix(".png")
+    plot_policy(policy, demos, path=out, title=path.stem,
+                units=demos.units if demos is not None else "mm")
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_learn(args) -> int:
+    from .runs import run_learning
+
+    progress = None
+    try:
+        from tqdm import tqdm
+
+        bar = None
+
+        def progress(done: int, total: int, record: dict) -> None:
+            nonlocal bar
+            if bar is None:
+                bar = tqdm(total=total, initial=done - 1, desc="updates", unit="upd")
+            bar.update(1)
+            bar.set_postfix(cost=f"{record.get('nominal_total', float('nan')):.4g}")
+            if done == total:
+                bar.close()
+    except ImportError:  # pragma: no cover
+        pass
+    if args.resume:
+        run_dir = run_learning(resume=args.resume, progress=progress)
+    else:
+        if not args.config:
+            raise SystemExit("dsrl learn: give CONFIG.yaml or --resume RUN_DIR")
+        run_dir = run_learning(config=args.config, out=args.out, progress=progress)
+    print(f"run directory: {run_dir}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .demos import load_lasa
+    from .plotting import plot_policy
+    from .policy import GmrPolicy
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for shape in ("NShape", "PShape"):
+        demos = load_lasa(shape, demos=[0, 1, 2])
+        policy = GmrPolicy.fit(demos, 4, seed=args.seed)
+        policy.save(out / f"{shape.lower()}_policy.npz")
+        demos.save(out / f"{shape.lower()}_policy_demos.npz")
+        written.append(plot_policy(policy, demos, path=out / f"fig1_{shape.lower()}.png",
+                                   title=f"{shape}: GMR from 3 demos, 4 Gaussians"))
+    try:
+        from .runs import demo_learning
+    except ImportError:
+        demo_learning = None
+    if demo_learning is not None:
+        written += demo_learning(out, seed=args.seed)
+    print("dsrl demo wrote:")
+    for w in written:
+        print(f"  {w}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="dsrl", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    f = sub.add_parser("fit", help="fit a GMR policy to LASA demonstrations")
+    f.add_argument("--shape", required=True, help="LASA shape, e.g. NShape")
+    f.add_argument("--demos", default="0,1,2", help="comma-separated demo indices or 'all'")
+    f.add_argument("--components", type=int, default=4)
+    f.add_argument("--n-samples", type=int, default=None, help="subsample each demo")
+    f.add_argument("--scale", type=float, default=1.0, help="position scale (1 = mm)")
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--out", required=True, help="policy .npz to write")
+    f.set_defaults(func=cmd_fit)
+
+    p = sub.add_parser("plot", help="draw a policy (Rey Fig. 1 style)")
+    p.add_argument("policy", help="policy .npz")
+    p.add_argument("--out", default=None, help="PNG path (default: next to the policy)")
+    p.set_defaults(func=cmd_plot)
+
+    learn = sub.add_parser("learn", help="run a PI² learning job from a YAML config")
+    learn.add_argument("config", nargs="?", help="CONFIG.yaml")
+    learn.add_argument("--out", default=None, help="run directory (default: from the config)")
+    learn.add_argument("--resume", default=None, metavar="RUN_DIR", help="resume a run")
+    learn.set_defaults(func=cmd_learn)
+
+    d = sub.add_parser("demo", help="fit and plot the N and P shapes (what `make demo` runs)")
+    d.add_argument("--out", default="runs/demo")
+    d.add_argument("--seed", type=int, default=0)
+    d.set_defaults(func=cmd_demo)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, TypeError, FileNotFoundError) as exc:
+        print(f"dsrl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
