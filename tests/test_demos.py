@@ -36,7 +36,8 @@ def test_shape_errors(field, value, match):
 def test_nonfinite_names_demo_and_sample():
     kw = _demo()
     kw["positions"][1, 3, 0] = np.nan
-    with pytest.raises(ValueError, match=r"positions contains non-finite values \(demo 1, sample 3\)"):
+    msg = r"positions contains non-finite values \(demo 1, sample 3\)"
+    with pytest.raises(ValueError, match=msg):
         Demonstrations(**kw)
 
 

@@ -28,8 +28,12 @@ def test_gmr_matches_eq1_by_hand(nshape_policy, rng):
     p = nshape_policy
     x = rng.normal(size=2) * 20
     mu, S = p.means, p.covariances
-    w = np.array([p.priors[k] * np.exp(-0.5 * (x - mu[k, :2]) @ np.linalg.solve(S[k, :2, :2], x - mu[k, :2]))
-                  / np.sqrt(np.linalg.det(2 * np.pi * S[k, :2, :2])) for k in range(4)])
+    def dens(k):
+        e = x - mu[k, :2]
+        q = e @ np.linalg.solve(S[k, :2, :2], e)
+        return np.exp(-0.5 * q) / np.sqrt(np.linalg.det(2 * np.pi * S[k, :2, :2]))
+
+    w = np.array([p.priors[k] * dens(k) for k in range(4)])
     h = w / w.sum()
     v = sum(h[k] * (mu[k, 2:] + S[k, 2:, :2] @ np.linalg.solve(S[k, :2, :2], x - mu[k, :2]))
             for k in range(4))
@@ -172,7 +176,7 @@ def test_rollout_batched_equals_loop(nshape_policy, rng):
     for r in range(6):
         q = p.with_theta(thetas[r])
         x = x0.copy()
-        for i in range(50):
+        for _ in range(50):
             x = x + q(x) * 0.02
         np.testing.assert_allclose(tr[r, -1], x, rtol=1e-12)
     tr2, outs = rollout(p, np.stack([x0, x0 + 1]), 0.02, 10, return_outputs=True)
