@@ -57,8 +57,8 @@ def as_float_array(
             want = "(..., " + ", ".join("*" if s is None else str(s) for s in shape) + ")"
             raise ValueError(f"{name} must have trailing shape {want}, got shape {arr.shape}")
     if finite and arr.size and not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(f"{name} contains non-finite values (first at index {tuple(bad)})")
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
+        raise ValueError(f"{name} contains non-finite values (first at index {bad})")
     return arr
 
 

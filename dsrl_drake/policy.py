@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.special import logsumexp
 
 from ._checks import as_float_array, as_generator, check_int, check_positive
 
@@ -343,7 +342,9 @@ class GmrPolicy:
         diff = x[..., None, :] - self._means[:, : self._n_in]
         z = np.einsum("kij,...kj->...ki", self._Linv, diff)
         logp = self._log_norm - 0.5 * np.einsum("...ki,...ki->...k", z, z)
-        return logp - logsumexp(logp, axis=-1, keepdims=True)
+        m = logp.max(axis=-1, keepdims=True)  # log-sum-exp, inline (scipy's costs ~50 us)
+        m = np.where(np.isfinite(m), m, 0.0)
+        return logp - (m + np.log(np.sum(np.exp(logp - m), axis=-1, keepdims=True)))
 
     def responsibilities(self, x) -> np.ndarray:
         """h_k(x) of Rey Eq. (2), shape (..., K); sums to 1 over k."""
@@ -507,7 +508,7 @@ def fit_gmm(data, n_components: int, *, seed, reg_covar: float = 1e-6, max_iter:
 
 # -------------------------------------------------------------------- rollouts
 def rollout(policy: GmrPolicy, x0, dt: float, n_steps: int, thetas=None,
-            return_outputs: bool = False):
+            return_outputs: bool = False, obstacle=None):
     """Integrate the reference, Rey Eq. (4): x_{i+1} = x_i + y(x_i) dt (explicit Euler).
 
     Every integrated output is integrated: the inputs (velocity block) and any
@@ -524,6 +525,9 @@ def rollout(policy: GmrPolicy, x0, dt: float, n_steps: int, thetas=None,
         Parameter vectors, broadcast against the leading dims of ``x0``.
     return_outputs : bool
         Also return the outputs y(x_i), i = 0..n_steps-1, shape (..., n_steps, n_out).
+    obstacle : object with ``segment_hits(x_prev, x_new) -> bool array``, optional
+        A trajectory whose step enters the obstacle stops at its last free state
+        for the rest of the episode (Rey Sec. 4.3).
 
     Returns
     -------
@@ -545,10 +549,15 @@ def rollout(policy: GmrPolicy, x0, dt: float, n_steps: int, thetas=None,
     traj[..., 0, :] = z
     outs = np.empty(lead + (n_steps, policy.n_out)) if return_outputs else None
     n_in = policy.n_in
+    stopped = np.zeros(lead, dtype=bool)
     for i in range(n_steps):
         y = policy._evaluate(z[..., :n_in], A, b)
         if outs is not None:
             outs[..., i, :] = y
-        z = z + y[..., :n_int] * dt
+        z_new = z + y[..., :n_int] * dt
+        if obstacle is not None:
+            stopped = stopped | obstacle.segment_hits(z, z_new)
+            z_new = np.where(stopped[..., None], z, z_new)
+        z = z_new
         traj[..., i + 1, :] = z
     return (traj, outs) if return_outputs else traj
