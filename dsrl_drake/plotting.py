@@ -122,3 +122,102 @@ def save_figure(fig, path: str | os.PathLike) -> Path:
     plt.close(fig)
     os.replace(tmp, path)
     return path
+
+
+# ------------------------------------------------------------------ learning runs
+def history_components(history: list[dict], stat: str = "mean") -> dict[str, np.ndarray]:
+    """``{component: (n_updates,)}`` from history records (keys ``<c>/<stat>``)."""
+    names = []
+    for rec in history:
+        for k in rec:
+            if k.endswith("/" + stat) and k.split("/")[0] not in names:
+                names.append(k.split("/")[0])
+    out = {}
+    for n in names:
+        vals = [rec.get(f"{n}/{stat}") for rec in history]
+        out[n] = np.array([np.nan if v is None else float(v) for v in vals])
+    return out
+
+
+def plot_learning_curves(history: list[dict], path, *, title: str | None = None,
+                         stat: str = "mean", ax=None, log: bool = True):
+    """Cost per component over updates (Rey Fig. 2 right / 7 right / 11 / 16)."""
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    comps = history_components(history, stat)
+    upd = np.arange(1, len(history) + 1)
+    for name, vals in comps.items():
+        style = dict(lw=2.2, color="k") if name == "total" else dict(lw=1.3)
+        if np.any(np.isfinite(vals) & (vals != 0)):
+            ax.plot(upd, np.abs(vals) if log else vals, label=name, **style)
+    nom = history_components(history, "noiseless").get("total")
+    if nom is not None and np.any(np.isfinite(nom)):
+        ax.plot(upd, np.abs(nom) if log else nom, "k--", lw=1, label="total (noiseless)")
+    if log:
+        ax.set_yscale("log")
+    ax.set_xlabel("update")
+    ax.set_ylabel(f"cost ({stat} over rollouts)")
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title)
+    if own:
+        return save_figure(fig, path)
+    return ax
+
+
+def draw_task(ax, task, offset=None) -> None:
+    """Via-points (crossed circles) and goal of a task's terms."""
+    from .tasks import GoalCost, ViaPointCost, ViaPointSetsCost
+
+    markers = ["x", "+"]
+    for term in task.terms:
+        if isinstance(term, ViaPointCost):
+            ax.plot(*term.points.T, "o", mfc="none", mec="k", ms=11, mew=1.5)
+            ax.plot(*term.points.T, "kx", ms=8)
+        elif isinstance(term, ViaPointSetsCost):
+            for i, s in enumerate(term.sets):
+                ax.plot(*s.T, "o", mfc="none", mec="k", ms=11, mew=1.5)
+                ax.plot(*s.T, "k" + markers[i % 2], ms=8)
+        elif isinstance(term, GoalCost):
+            ax.plot(*term.goal[:2], "o", mfc="none", mec="k", ms=11, mew=1.5)
+            ax.plot(*term.goal[:2], "kx", ms=8)
+
+
+def draw_walls(ax, walls) -> None:
+    """Obstacle boxes (world frame): a list of (lower, upper)."""
+    from matplotlib.patches import Rectangle
+
+    for lo, hi in walls:
+        ax.add_patch(Rectangle(lo, hi[0] - lo[0], hi[1] - lo[1], color="k", alpha=0.85))
+
+
+def plot_run_policy(problem, final_policy, x_initial, x_final, path, *, title=None,
+                    units: str | None = None):
+    """Final policy streamlines, Gaussians, task, initial (orange) / final (red) references."""
+    fig, ax = plt.subplots(figsize=(5.2, 4.6))
+    goal = final_policy.goal
+    arrays = [np.asarray(x_initial)[..., :2], np.asarray(x_final)[..., :2],
+              final_policy.means[:, :2] + goal]
+    xlim, ylim = workspace_limits(*arrays)
+    streamlines(ax, final_policy, xlim, ylim, offset=goal, color="tab:blue", density=1.0)
+    gaussian_ellipses(ax, final_policy,
+                      offset=np.r_[goal, np.zeros(final_policy.means.shape[1] - 2)])
+    sc = problem.config.scenario
+    if sc.obstacle:
+        draw_walls(ax, [(w.lower, w.upper) for w in sc.obstacle])
+    for i, tr in enumerate(np.asarray(x_initial)):
+        ax.plot(*tr[:, :2].T, color="tab:orange", lw=1.8, label="initial" if i == 0 else None)
+    for i, tr in enumerate(np.asarray(x_final)):
+        ax.plot(*tr[:, :2].T, color="tab:red", lw=2.0, label="final" if i == 0 else None)
+        ax.plot(*tr[0, :2], "ks", ms=7)
+    draw_task(ax, problem.task)
+    ax.set_xlim(xlim)
+    ax.set_ylim(ylim)
+    ax.set_aspect("equal")
+    u = units or problem.config.units
+    ax.set_xlabel(f"x1 [{u}]")
+    ax.set_ylabel(f"x2 [{u}]")
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(title or problem.config.name)
+    return save_figure(fig, path)

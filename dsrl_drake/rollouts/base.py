@@ -1,0 +1,34 @@
+"""The backend interface."""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ..tasks import TrajectoryBatch
+
+
+@runtime_checkable
+class RolloutBackend(Protocol):
+    """Runs a batch of policies.
+
+    ``run(thetas (N, P), seeds=None) -> TrajectoryBatch`` with ``x`` of shape
+    ``(N, n_situations, n_steps + 1, d)``.  ``seeds`` (N,) are per-rollout
+    integer seeds for stochastic scenarios (ignored by deterministic ones), so
+    results never depend on how rollouts are distributed over workers.
+    """
+
+    n_params: int
+
+    def run(self, thetas: np.ndarray, seeds: np.ndarray | None = None) -> TrajectoryBatch: ...
+
+    def close(self) -> None: ...
+
+
+def check_thetas(thetas, n_params: int) -> np.ndarray:
+    """Validate a ``(N, P)`` batch of parameter vectors (NaN allowed: reported as failed)."""
+    arr = np.asarray(thetas, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != n_params:
+        raise ValueError(f"thetas must have shape (n_rollouts, {n_params}), got {arr.shape}")
+    return arr

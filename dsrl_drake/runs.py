@@ -1,0 +1,501 @@
+"""Learning runs: typed YAML config -> policy + task + backend + learner -> run directory.
+
+A run directory is self-describing: ``config.yaml`` (the validated config),
+``checkpoint.npz`` (learner state, written atomically after every update),
+``history.json`` / ``history.csv`` (one record per update), ``policy_initial.npz``,
+``policy_final.npz``, ``summary.json`` and figures.  Running on an existing run
+directory resumes it, and a resumed run ends with exactly the theta of an
+uninterrupted one (the noise of update u, rollout r is drawn from
+``SeedSequence(seed, spawn_key=(u, r))``, independent of how the run was split).
+
+Several independent runs of one problem can be trained in lockstep
+(:func:`train`): their rollouts of an update go to the backend as one batch,
+which is how the vectorized numpy backend runs 20 runs x 10 rollouts at once.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from .config import ConfigError, dump_yaml, from_dict, load_yaml, to_dict
+from .demos import Demonstrations, load_lasa
+from .exploration import DiagonalNoise, StableNoise, homogeneous_variances
+from .pi2 import Pi2Config, Pi2Learner, RolloutResult
+from .policy import GmrPolicy
+from .tasks import BoxObstacle, BoxWalls, Task, TrajectoryBatch
+
+
+# ----------------------------------------------------------------- config schema
+@dataclass
+class DemoSpec:
+    """Where the demonstrations come from."""
+
+    lasa: str | None = None
+    file: str | None = None
+    demos: list[int] | None = None
+    n_samples: int | None = None
+    scale: float = 1.0
+    mirror: bool = False  # add the demos mirrored about x1 = 0 (Rey App. A.2)
+
+    def __post_init__(self):
+        if (self.lasa is None) == (self.file is None):
+            raise ConfigError("policy.demos: give exactly one of 'lasa' (a LASA shape) or "
+                              "'file' (a demonstrations .npz)")
+
+
+@dataclass
+class PolicySpec:
+    """How the initial policy is obtained (Rey Sec. 3.1 / SEDS)."""
+
+    demos: DemoSpec | None = None
+    file: str | None = None  # a saved GmrPolicy .npz instead of fitting
+    n_components: int = 4
+    parameterization: Literal["delta", "absolute"] = "delta"
+    init: Literal["em", "seds"] = "em"
+    seds_objective: Literal["mse", "likelihood"] = "mse"
+    fit_seed: int = 0
+    reg_covar: float = 1e-6
+
+    def __post_init__(self):
+        if (self.demos is None) == (self.file is None):
+            raise ConfigError("policy: give exactly one of 'demos' or 'file'")
+
+
+@dataclass
+class WallSpec:
+    lower: list[float]
+    upper: list[float]
+
+
+@dataclass
+class ScenarioSpec:
+    """The kinematic reference scenario of Rey Sec. 3-4 (world-frame numbers)."""
+
+    type: Literal["reference"] = "reference"
+    starts: list[list[float]] | None = None  # default: the mean demo start
+    dt: float = 0.01
+    n_steps: int = 500
+    obstacle: list[WallSpec] | None = None  # walls that stop the motion (Rey Sec. 4.3)
+
+
+@dataclass
+class ExplorationSpec:
+    """Exploration noise (Rey Sec. 4)."""
+
+    type: Literal["homogeneous", "diagonal", "stable"] = "homogeneous"
+    mu_v: float = 0.1  # desired mean velocity-noise norm (homogeneous)
+    mode: Literal["absolute", "relative"] = "relative"
+    floor: float = 1.0  # floor on |mu_d^k| in input units
+    variance: float = 1.0  # uniform variance (diagonal)
+    margin: float = 1e-6  # stable: negative-definiteness margin
+    base: Literal["homogeneous", "diagonal"] = "homogeneous"  # stable: variances from
+
+
+@dataclass
+class RunConfig:
+    """A learning job."""
+
+    name: str
+    policy: PolicySpec
+    task: dict
+    scenario: ScenarioSpec = field(default_factory=ScenarioSpec)
+    exploration: ExplorationSpec = field(default_factory=ExplorationSpec)
+    pi2: dict = field(default_factory=dict)
+    backend: Literal["numpy", "drake"] = "numpy"
+    n_updates: int = 50
+    seed: int = 0
+    out: str | None = None
+    units: str = "mm"
+
+    def __post_init__(self):
+        if self.n_updates < 1:
+            raise ConfigError(f"config.n_updates must be >= 1, got {self.n_updates}")
+        if "seed" in self.pi2:
+            raise ConfigError("config.pi2.seed: set the run's root seed with the top-level "
+                              "'seed' key")
+        try:
+            Pi2Config.from_dict(self.pi2)
+            Task.from_config(self.task)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"config: {exc}") from None
+
+
+def load_config(source: str | os.PathLike | dict) -> RunConfig:
+    """A validated :class:`RunConfig` from a YAML path or a dict."""
+    data = source if isinstance(source, dict) else load_yaml(source)
+    return from_dict(RunConfig, data, "config")
+
+
+# ------------------------------------------------------------------- the problem
+@dataclass
+class Problem:
+    """Everything a learner needs, built once from a config."""
+
+    config: RunConfig
+    demos: Demonstrations | None
+    policy: GmrPolicy
+    task: Task
+    backend: Any
+    sampler: Any
+    pi2: Pi2Config
+
+    def make_learner(self, seed: int) -> Pi2Learner:
+        cfg = Pi2Config.from_dict({**self.pi2.to_dict(), "seed": int(seed)})
+        return Pi2Learner.from_policy(self.policy, self.sampler, cfg)
+
+
+def _load_demos(spec: DemoSpec, base: Path | None) -> Demonstrations:
+    if spec.lasa is not None:
+        d = load_lasa(spec.lasa, demos=spec.demos, n_samples=spec.n_samples, scale=spec.scale)
+    else:
+        path = Path(spec.file)
+        if not path.is_absolute() and base is not None and not path.exists():
+            path = base / path
+        d = Demonstrations.load(path)
+        if spec.demos is not None:
+            d = d.subset(spec.demos)
+    if spec.mirror:
+        m = np.ones(d.dim)
+        m[0] = -1.0
+        d = Demonstrations(np.concatenate([d.positions, d.positions * m]),
+                           np.concatenate([d.velocities, d.velocities * m]),
+                           np.concatenate([d.times, d.times]), units=d.units,
+                           name=d.name + "+mirror")
+    return d
+
+
+def build_policy(spec: PolicySpec, base: Path | None = None):
+    """The initial policy (and its demos) from a :class:`PolicySpec`."""
+    if spec.file is not None:
+        path = Path(spec.file)
+        if not path.is_absolute() and base is not None and not path.exists():
+            path = base / path
+        return GmrPolicy.load(path), None
+    demos = _load_demos(spec.demos, base)
+    if spec.init == "seds":
+        from .seds import fit_seds_demos
+
+        policy = fit_seds_demos(demos, spec.n_components, seed=spec.fit_seed,
+                                objective=spec.seds_objective)
+        if spec.parameterization != policy.parameterization:
+            policy = policy.with_parameterization(spec.parameterization)
+    else:
+        policy = GmrPolicy.fit(demos, spec.n_components, seed=spec.fit_seed,
+                               reg_covar=spec.reg_covar,
+                               parameterization=spec.parameterization)
+    return policy, demos
+
+
+def build_sampler(spec: ExplorationSpec, policy: GmrPolicy):
+    """The exploration noise sampler of a config (Rey Sec. 4.1 / 4.2)."""
+    if spec.type == "diagonal" or (spec.type == "stable" and spec.base == "diagonal"):
+        variances = np.full(policy.n_params, spec.variance)
+    else:
+        variances = homogeneous_variances(policy, spec.mu_v, mode=spec.mode, floor=spec.floor)
+    if spec.type == "stable":
+        return StableNoise(policy, variances, margin=spec.margin)
+    return DiagonalNoise(variances)
+
+
+def build_problem(cfg: RunConfig, base: Path | None = None) -> Problem:
+    """Policy, task, backend, sampler and PI² options of a config."""
+    policy, demos = build_policy(cfg.policy, base)
+    task = Task.from_config(cfg.task)
+    sc = cfg.scenario
+    goal = policy.goal
+    if sc.starts is None:
+        if demos is None:
+            raise ConfigError("scenario.starts is required when the policy comes from a file")
+        starts_w = demos.positions[:, 0].mean(0)[None]
+    else:
+        starts_w = np.asarray(sc.starts, float)
+        if starts_w.ndim != 2 or starts_w.shape[1] != policy.n_integrated:
+            raise ConfigError(f"scenario.starts must be a list of {policy.n_integrated}-D "
+                              f"points, got shape {starts_w.shape}")
+    starts = starts_w - np.r_[goal, np.zeros(policy.n_integrated - policy.n_in)]
+    obstacle = None
+    if sc.obstacle:
+        walls = [BoxObstacle(np.asarray(w.lower) - goal, np.asarray(w.upper) - goal)
+                 for w in sc.obstacle]
+        obstacle = BoxWalls(walls)
+    if cfg.backend == "numpy":
+        from .rollouts.numpy_backend import NumpyReferenceBackend
+
+        backend = NumpyReferenceBackend(policy, starts, sc.dt, sc.n_steps, obstacle=obstacle)
+    else:
+        from .rollouts.drake_backend import DrakeReferenceBackend
+
+        if obstacle is not None:
+            raise ConfigError("backend 'drake' does not model the box obstacle; use 'numpy'")
+        backend = DrakeReferenceBackend(policy, starts, sc.dt, sc.n_steps)
+    backend = WorldFrame(backend, goal)
+    pi2 = Pi2Config.from_dict({"R": task.R, **cfg.pi2, "seed": cfg.seed})
+    sampler = build_sampler(cfg.exploration, policy)
+    return Problem(cfg, demos, policy, task, backend, sampler, pi2)
+
+
+class WorldFrame:
+    """Wraps a backend so trajectories come out in the world frame (x + goal).
+
+    Costs are configured in world coordinates; the policy (and so G) works on
+    goal-centred states, which stay in ``policy_states``.
+    """
+
+    def __init__(self, backend, goal):
+        self.inner = backend
+        self.goal = np.asarray(goal, float)
+        self.n_params = backend.n_params
+
+    def run(self, thetas, seeds=None) -> TrajectoryBatch:
+        tb = self.inner.run(thetas, seeds)
+        off = np.zeros(tb.x.shape[-1])
+        off[: self.goal.shape[0]] = self.goal
+        ps = tb.policy_states
+        tb.x = tb.x + off
+        tb.policy_states = ps
+        return tb
+
+    def close(self):
+        self.inner.close()
+
+
+# ---------------------------------------------------------------------- training
+def evaluate(problem: Problem, thetas: np.ndarray) -> tuple[TrajectoryBatch, dict]:
+    """Noiseless rollouts of ``thetas (n, P)``: trajectories and cost totals by component."""
+    tb = problem.backend.run(np.atleast_2d(thetas))
+    costs = problem.task.cost(tb)
+    return tb, costs.totals()
+
+
+def _result(costs, tb: TrajectoryBatch, rows) -> RolloutResult:
+    per_step = {k: v[rows] for k, v in costs.per_step.items()}
+    terminal = {k: v[rows].copy() for k, v in costs.terminal.items()}
+    if tb.failed is not None and np.any(tb.failed[rows]):
+        bad = tb.failed[rows]
+        for k in terminal:
+            terminal[k][bad] = np.inf  # failed rollouts: worst cost, never into theta
+    return RolloutResult(costs=per_step, terminal=terminal, states=tb.policy_states[rows])
+
+
+def train(problem: Problem, learners: Sequence[Pi2Learner], n_updates: int, *,
+          on_update: Callable[[int, list[dict]], None] | None = None) -> list[list[dict]]:
+    """Run ``n_updates`` PI² updates of every learner in lockstep.
+
+    Per update, the rollouts of all learners and the noiseless rollouts of
+    their current thetas go to the backend as one batch.  ``on_update(u,
+    records)`` is called after each update (for checkpoints and progress).
+    Learners resume from their own update counter.
+    """
+    histories: list[list[dict]] = [[] for _ in learners]
+    start = learners[0].update_index
+    if any(lr.update_index != start for lr in learners):
+        raise ValueError("learners trained together must be at the same update")
+    for u in range(start, n_updates):
+        asks = [lr.ask() for lr in learners]
+        sizes = [a[0].shape[0] for a in asks]
+        nominal = np.stack([lr.theta for lr in learners])
+        thetas = np.concatenate([a[0] for a in asks] + [nominal])
+        tb = problem.backend.run(thetas)
+        costs = problem.task.cost(tb)
+        offs = np.cumsum([0] + sizes)
+        n_tot = offs[-1]
+        records = []
+        for i, lr in enumerate(learners):
+            res = _result(costs, tb, slice(offs[i], offs[i + 1]))
+            nom = _result(costs, tb, slice(n_tot + i, n_tot + i + 1))
+            rec = lr.tell(res, noiseless=None if lr.config.include_nominal else nom)
+            histories[i].append(rec)
+            records.append(rec)
+        if on_update is not None:
+            on_update(u, records)
+    return histories
+
+
+# -------------------------------------------------------------------- run dirs
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _save_state(path: Path, state: dict) -> None:
+    """Learner state -> npz (arrays) + JSON (everything else), atomically, no pickle."""
+    arrays = {k: v for k, v in state.items() if isinstance(v, np.ndarray)}
+    rest = {k: v for k, v in state.items() if not isinstance(v, np.ndarray)}
+    arrays["__json__"] = np.array(json.dumps(_jsonable(rest)))
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def _load_state(path: Path) -> dict:
+    with np.load(path, allow_pickle=False) as z:
+        state = {k: z[k] for k in z.files if k != "__json__"}
+        state.update(json.loads(str(z["__json__"])))
+    return state
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    if isinstance(v, (np.floating, float)):
+        f = float(v)
+        return f if math.isfinite(f) else (None if math.isnan(f) else str(f))
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+def write_history(run_dir: Path, history: list[dict]) -> None:
+    """history.json and history.csv (one row per update)."""
+    _atomic_write_text(run_dir / "history.json", json.dumps(_jsonable(history), indent=1))
+    if not history:
+        return
+    keys = list(history[0])
+    for rec in history[1:]:
+        keys += [k for k in rec if k not in keys]
+    tmp = run_dir / "history.csv.tmp"
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        for rec in history:
+            w.writerow({k: _jsonable(rec.get(k, "")) for k in keys})
+    os.replace(tmp, run_dir / "history.csv")
+
+
+def run_learning(config=None, *, out=None, resume=None,
+                 progress: Callable[[int, int, dict], None] | None = None,
+                 stop_after: int | None = None) -> Path:
+    """Run (or resume) one learning job and write its run directory.
+
+    Parameters
+    ----------
+    config : path or dict, optional
+        The job (see :class:`RunConfig`); not needed with ``resume``.
+    out : path, optional
+        Run directory (default: ``config.out`` or ``runs/<name>``).
+    resume : path, optional
+        An existing run directory: continue from its last checkpoint.
+    progress : callable(done, total, record), optional
+        Called after every update.
+    stop_after : int, optional
+        Stop after this many updates of this call (for tests of resumption).
+    """
+    if resume is not None:
+        run_dir = Path(resume)
+        if not (run_dir / "config.yaml").is_file():
+            raise FileNotFoundError(f"not a run directory (no config.yaml): {run_dir}")
+        cfg = load_config(run_dir / "config.yaml")
+    else:
+        cfg = load_config(config)
+        run_dir = Path(out or cfg.out or Path("runs") / cfg.name)
+        if (run_dir / "checkpoint.npz").is_file():
+            raise FileExistsError(f"{run_dir} already holds a run; resume it with "
+                                  f"`dsrl learn --resume {run_dir}` or choose another --out")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        dump_yaml(to_dict(cfg), run_dir / "config.yaml")
+    base = Path(config).parent if isinstance(config, (str, os.PathLike)) else None
+    problem = build_problem(cfg, base)
+    ckpt = run_dir / "checkpoint.npz"
+    history: list[dict] = []
+    if ckpt.is_file():
+        learner = Pi2Learner.from_state(_load_state(ckpt), problem.sampler,
+                                        control_matrix=_cm(problem.policy),
+                                        basis_activation=_ba(problem.policy))
+        history = json.loads((run_dir / "history.json").read_text())
+    else:
+        learner = problem.make_learner(cfg.seed)
+        problem.policy.save(run_dir / "policy_initial.npz")
+        if problem.demos is not None:
+            problem.demos.save(run_dir / "demos.npz")
+    n_done = [0]
+
+    def on_update(u, records):
+        history.append(_jsonable(records[0]))
+        _save_state(ckpt, learner.state())
+        write_history(run_dir, history)
+        n_done[0] += 1
+        if progress is not None:
+            progress(u + 1, cfg.n_updates, records[0])
+        if stop_after is not None and n_done[0] >= stop_after:
+            raise _Stop
+
+    try:
+        train(problem, [learner], cfg.n_updates, on_update=on_update)
+    except _Stop:
+        return run_dir
+    finalize_run(run_dir, problem, learner, history)
+    return run_dir
+
+
+class _Stop(Exception):
+    pass
+
+
+def _cm(policy):
+    return lambda x: policy.control_matrix(np.asarray(x, float)[..., : policy.n_in])
+
+
+def _ba(policy):
+    from .pi2 import policy_basis_activation
+
+    return policy_basis_activation(policy)
+
+
+def finalize_run(run_dir: Path, problem: Problem, learner: Pi2Learner,
+                 history: list[dict]) -> dict:
+    """Final policy, summary.json and figures of a finished run."""
+    final = problem.policy.with_theta(learner.theta)
+    final.save(run_dir / "policy_final.npz")
+    tb0, c0 = evaluate(problem, problem.policy.theta[None])
+    tb1, c1 = evaluate(problem, learner.theta[None])
+    np.savez(run_dir / "trajectories.npz", initial=tb0.x[0], final=tb1.x[0])
+    summary = dict(
+        name=problem.config.name, n_updates=problem.config.n_updates, seed=problem.config.seed,
+        initial={k: float(v[0]) for k, v in c0.items()},
+        final={k: float(v[0]) for k, v in c1.items()},
+        initial_total=float(sum(v[0] for v in c0.values())),
+        final_total=float(sum(v[0] for v in c1.values())),
+        n_failed=int(sum(r.get("n_failed", 0) for r in history)),
+        units=problem.config.units)
+    _atomic_write_text(run_dir / "summary.json", json.dumps(_jsonable(summary), indent=1))
+    try:
+        from .plotting import plot_learning_curves, plot_run_policy
+
+        plot_learning_curves(history, run_dir / "learning_curve.png",
+                             title=problem.config.name)
+        plot_run_policy(problem, final, tb0.x[0], tb1.x[0], run_dir / "policy_final.png")
+    except ImportError:  # matplotlib missing: figures are optional, numbers are not
+        pass
+    return summary
+
+
+def demo_learning(out: Path, seed: int = 0) -> list[Path]:
+    """The N-shape via-point learning of ``dsrl demo`` (seconds)."""
+    cfg_path = Path(__file__).resolve().parent.parent / "experiments" / "configs" / \
+        "fig2_nshape.yaml"
+    cfg = load_yaml(cfg_path)
+    cfg.update(seed=seed, n_updates=min(int(cfg.get("n_updates", 50)), 50))
+    run_dir = Path(out) / "nshape_viapoints"
+    if (run_dir / "checkpoint.npz").is_file():
+        import shutil
+
+        shutil.rmtree(run_dir)
+    run_learning(cfg, out=run_dir)
+    return [run_dir / "learning_curve.png", run_dir / "policy_final.png",
+            run_dir / "summary.json"]

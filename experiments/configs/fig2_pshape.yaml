@@ -1,0 +1,30 @@
+# Rey Sec. 3.3 / App. A.1: via-point refinement of the P-shape (LASA, millimetres).
+name: fig2_pshape
+units: mm
+seed: 0
+n_updates: 50
+policy:
+  demos: {lasa: PShape, demos: [0, 1, 2]}
+  n_components: 4
+  parameterization: delta          # Rey Eq. (12)-(13)
+scenario:
+  dt: 0.01                         # s, the policy time step (costs are summed at it)
+  n_steps: 800                     # 8 s (the demos last ~5.4 s; the GMR slows near the goal)
+  # starts: default = the mean start of the demos, (-19.3, -19.6) mm
+exploration:
+  type: homogeneous                # Rey Sec. 4.1, Eq. (14)-(18)
+  mu_v: 0.1                        # "mean norm of 0.1" (App. A.1) ...
+  mode: relative                   # ... relative to the local GMR speed (authors' code)
+  floor: 1.0                       # mm, floor on |mu_d^k|
+pi2:
+  n_rollouts: 10
+  update: pibb
+  temperature: range               # lambda = (max S - min S) / 10 (Alg. 1 line 19)
+  annealing: rey                   # alpha = max(1/n_iter, 0.1) (Alg. 1 line 11)
+task:
+  R: 0.0005                        # Eq. (39)
+  terms:
+    - {type: goal, goal: [0.0, 0.0], weight: 1.0}
+    # the initial reference misses them by 10.9 and 8.2 mm (> 10 % of the 66 mm workspace)
+    - {type: via_points, points: [[-8.0, 37.0], [27.0, 12.0]], weight: 1.0}
+    - {type: acceleration, weight: 0.0001}

@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+
+from dsrl_drake.tasks import (
+    AccelerationCost,
+    BoxObstacle,
+    GoalCost,
+    PathLengthCost,
+    StiffnessCost,
+    Task,
+    TrajectoryBatch,
+    ViaPointCost,
+    ViaPointSetsCost,
+    make_term,
+)
+
+
+def _batch():
+    # two rollouts, one situation, 3 steps in 2-D, dt = 0.5
+    x = np.array([[[[0, 0], [1, 0], [2, 0], [2, 2]]],
+                  [[[0, 0], [0, 1], [0, 2], [0, 3]]]], float)
+    return TrajectoryBatch(x=x, dt=0.5)
+
+
+def test_goal_and_via_by_hand():
+    tb = _batch()
+    g = GoalCost(goal=[2, 2], weight=3.0)(tb)
+    np.testing.assert_allclose(g, [[0.0], [3.0 * (4 + 1)]])
+    v = ViaPointCost(points=[[1, 1], [0, 3]])(tb)
+    # rollout 0: min dist^2 to (1,1) is 1 (at (1,0)), to (0,3) min over points = 5 ((2,2))
+    # rollout 1: to (1,1): 1 (at (0,1)), to (0,3): 0
+    np.testing.assert_allclose(v, [[1 + 5], [1 + 0]])
+
+
+def test_via_point_sets_takes_min():
+    tb = _batch()
+    c = ViaPointSetsCost(sets=[[[2, 0]], [[0, 3]]])(tb)
+    np.testing.assert_allclose(c, [[0.0], [0.0]])
+    c = ViaPointSetsCost(sets=[[[2, 0], [0, 3]], [[0, 3]]])(tb)
+    np.testing.assert_allclose(c, [[min(0 + 5, 5)], [min(4 + 0, 0)]])
+
+
+def test_acceleration_unsquared_and_squared():
+    tb = _batch()
+    # rollout 0 velocities: (2,0), (2,0), (0,4) -> |dv| = 0, sqrt(4+16)
+    a = AccelerationCost(weight=1.0)(tb)
+    np.testing.assert_allclose(a[0, 0], [0, 0, np.sqrt(20)])
+    a2 = AccelerationCost(weight=2.0, squared=True)(tb)
+    np.testing.assert_allclose(a2[0, 0], [0, 0, 40])
+
+
+def test_path_length():
+    tb = _batch()
+    c = PathLengthCost(weight=1.0, min_length=3.0)(tb)
+    np.testing.assert_allclose(c.sum(-1), [[1 + 1 + 2 - 3], [3 - 3]])
+
+
+def test_stiffness_cost_needs_log():
+    tb = _batch()
+    with pytest.raises(ValueError, match="logged stiffness"):
+        StiffnessCost()(tb)
+    tb.stiffness = np.full((2, 1, 3, 2), 3.0)
+    np.testing.assert_allclose(StiffnessCost(weight=1.0)(tb), np.sqrt(18))
+
+
+def test_task_sum_and_mean_over_situations():
+    x = np.zeros((1, 2, 3, 2))
+    x[0, 1] += 1.0
+    tb = TrajectoryBatch(x=x, dt=1.0)
+    goal = {"type": "goal", "goal": [0, 0]}
+    s = Task.from_config({"terms": [goal]}).cost(tb)
+    np.testing.assert_allclose(s.terminal["goal"], [2.0])
+    m = Task.from_config({"terms": [goal], "situation_reduce": "mean"}).cost(tb)
+    np.testing.assert_allclose(m.terminal["goal"], [1.0])
+    assert s.per_step == {}
+
+
+def test_box_obstacle_hits():
+    box = BoxObstacle([0, 0], [1, 1])
+    assert box.contains(np.array([0.5, 0.5]))
+    assert not box.contains(np.array([1.5, 0.5]))
+    # a segment that jumps over a thin box is caught by the intermediate checks
+    assert box.segment_hits(np.array([-1.0, 0.5]), np.array([2.0, 0.5]))
+
+
+def test_config_errors_are_clear():
+    with pytest.raises(ValueError, match="unknown cost term type 'gaol'"):
+        make_term({"type": "gaol"})
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['wieght'\]"):
+        make_term({"type": "goal", "goal": [0, 0], "wieght": 1})
+    with pytest.raises(ValueError, match="unknown task config key"):
+        Task.from_config({"terms": [], "reduce": "sum"})
+    with pytest.raises(ValueError, match="needs 2-D positions"):
+        GoalCost(goal=[0, 0])(TrajectoryBatch(x=np.zeros((1, 1, 2, 1)), dt=1.0))
