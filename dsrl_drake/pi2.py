@@ -477,6 +477,47 @@ def control_cost_per_step(G, theta, eps, R) -> np.ndarray:
     return np.einsum("...p,p,...p->...", u, r, u)
 
 
+class StructuredControl:
+    """A control matrix that also offers structured products (no (..., n_out, P) arrays).
+
+    Subclasses implement ``__call__(x) -> G``, ``apply(x, v) -> G v``,
+    ``apply_T(x, y) -> G^T y`` and ``gram_diag(x, rinv) -> diag(G R^-1 G^T)`` for
+    control matrices whose Gram matrix is diagonal; the learner then computes
+    M eps = R^-1 G^T (G R^-1 G^T)^+ G eps and the control cost in O(K n_out n_in)
+    per state instead of O(n_out P).
+    """
+
+
+class GmrControlModel(StructuredControl):
+    """The control matrix of a ``GmrPolicy`` (Rey Eq. (8)-(9), (42)-(43)).
+
+    States may carry extra integrated dimensions beyond ``n_in`` (they are ignored).
+    """
+
+    def __init__(self, policy):
+        self.policy = policy
+        self.n_in = int(policy.n_in)
+
+    def __call__(self, x):
+        return self.policy.control_matrix(np.asarray(x, dtype=float)[..., : self.n_in])
+
+    def apply(self, x, v):
+        return self.policy.control_apply(np.asarray(x, dtype=float)[..., : self.n_in], v)
+
+    def apply_T(self, x, y):
+        return self.policy.control_apply_T(np.asarray(x, dtype=float)[..., : self.n_in], y)
+
+    def gram_diag(self, x, rinv):
+        return self.policy.control_gram_diag(np.asarray(x, dtype=float)[..., : self.n_in], rinv)
+
+
+def _diag_pinv(a: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """``A^+ g`` for diagonal ``A = diag(a)`` (entries below 1e-10 max dropped)."""
+    amax = a.max(axis=-1, keepdims=True)
+    keep = (a > _PINV_RTOL * amax) & (amax > 0)
+    return np.where(keep, g / np.where(keep, a, 1.0), 0.0)
+
+
 def policy_basis_activation(policy) -> Callable[[np.ndarray], np.ndarray]:
     """Basis activation per parameter for the time-averaged update.
 
@@ -742,12 +783,7 @@ class Pi2Learner:
         """Learner for a ``GmrPolicy``: theta0 = ``policy.theta``, G from
         ``policy.control_matrix`` and activations from ``policy.responsibilities``
         (states may carry extra integrated dimensions beyond ``n_in``)."""
-        n_in = int(policy.n_in)
-
-        def control_matrix(x):
-            return policy.control_matrix(np.asarray(x, dtype=float)[..., :n_in])
-
-        return cls(policy.theta, sampler, config, control_matrix=control_matrix,
+        return cls(policy.theta, sampler, config, control_matrix=GmrControlModel(policy),
                    basis_activation=policy_basis_activation(policy))
 
     # --------------------------------------------------------------------- properties
@@ -882,6 +918,15 @@ class Pi2Learner:
         e = eps[:, None, None, :]
         th = self._theta
         thRth = float(th @ (self._r * th))
+        if isinstance(self.control_matrix, StructuredControl):
+            cm = self.control_matrix
+            ok = np.all(np.isfinite(states), axis=-1)
+            xs = np.where(ok[..., None], states, 0.0)
+            a = cm.gram_diag(xs, self._rinv)                          # (N, S, T, o)
+            y = _diag_pinv(a, cm.apply(xs, e))
+            val = (thRth + 2.0 * np.sum(cm.apply(xs, th) * y, axis=-1)
+                   + np.sum(a * y * y, axis=-1))
+            return np.where(ok, val, np.nan)
         for t0, t1, x in self._chunks(states, self.n_params):
             G, ok, _ = self._G(x)
             # (theta + M eps)^T R (theta + M eps) with M eps = R^-1 Gn^T y:
@@ -1069,9 +1114,17 @@ class Pi2Learner:
         num = np.zeros(P)
         den = np.zeros(P)
         e = eps[:, None, None, :]
+        structured = isinstance(self.control_matrix, StructuredControl)
         for t0, t1, x in self._chunks(batch.states, P):
-            G, ok, xs = self._G(x)
-            Me = np.where(ok[..., None], _project(G, e, self._rinv), 0.0)  # (N, S, Tc, P)
+            if structured:
+                cm = self.control_matrix
+                ok = np.all(np.isfinite(x), axis=-1)
+                xs = np.where(ok[..., None], x, 0.0)
+                y = _diag_pinv(cm.gram_diag(xs, self._rinv), cm.apply(xs, e))
+                Me = np.where(ok[..., None], self._rinv * cm.apply_T(xs, y), 0.0)
+            else:
+                G, ok, xs = self._G(x)
+                Me = np.where(ok[..., None], _project(G, e, self._rinv), 0.0)  # (N, S, Tc, P)
             act = np.asarray(self.basis_activation(xs), dtype=float)
             if act.shape != x.shape[:-1] + (P,):
                 raise ValueError(f"basis_activation must return (..., {P}), got {act.shape}")

@@ -398,6 +398,36 @@ class GmrPolicy:
         h = np.exp(self._log_resp(x))
         return control_matrix_from(h, x, self._n_out)
 
+    # Structured products with G (no (..., n_out, P) array): used by the learner.
+    def control_apply(self, x, v) -> np.ndarray:
+        """G(x) v for ``v (..., P)``, shape (..., n_out): sum_k h_k (A_v^k x + b_v^k)."""
+        x = self._check_x(x)
+        A, b = unpack_theta(np.asarray(v, float), self.n_components, self._n_out, self._n_in)
+        return self._evaluate(x, A, b)
+
+    def control_apply_T(self, x, y) -> np.ndarray:
+        """G(x)^T y for ``y (..., n_out)``, shape (..., P)."""
+        x = self._check_x(x)
+        h = np.exp(self._log_resp(x))
+        y = np.asarray(y, float)
+        A = h[..., :, None, None] * y[..., None, :, None] * x[..., None, None, :]
+        return pack_theta(A, h[..., :, None] * y[..., None, :])
+
+    def control_gram_diag(self, x, rinv) -> np.ndarray:
+        """Diagonal of G(x) R^-1 G(x)^T for diagonal ``R^-1 = diag(rinv) (P,)``.
+
+        The Gram matrix of a GMR control matrix is diagonal (its rows have
+        disjoint supports, Rey Eq. (9), (43)): entry j is
+        sum_k h_k^2 (sum_d x_d^2 rinv[A^k_jd] + rinv[b^k_j]).  As sum_k h_k = 1,
+        sum_k h_k^2 >= 1/K, so it never underflows.
+        """
+        x = self._check_x(x)
+        h2 = np.exp(2.0 * self._log_resp(x))
+        RA, Rb = unpack_theta(np.asarray(rinv, float), self.n_components, self._n_out,
+                              self._n_in)
+        lin = np.einsum("koi,...i->...ko", RA, x * x) + Rb
+        return np.einsum("...k,...ko->...o", h2, lin)
+
     def __repr__(self) -> str:
         blocks = ", ".join(f"{n}:{s}" for n, s in self._blocks)
         return (f"GmrPolicy(K={self.n_components}, n_in={self._n_in}, blocks=[{blocks}], "

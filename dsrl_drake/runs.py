@@ -448,7 +448,9 @@ class _Stop(Exception):
 
 
 def _cm(policy):
-    return lambda x: policy.control_matrix(np.asarray(x, float)[..., : policy.n_in])
+    from .pi2 import GmrControlModel
+
+    return GmrControlModel(policy)
 
 
 def _ba(policy):

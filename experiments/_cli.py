@@ -1,0 +1,37 @@
+"""Shared argument parsing and progress bars for the experiment scripts."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from tqdm import tqdm
+
+CONFIGS = Path(__file__).resolve().parent / "configs"
+
+
+def parser(description: str, *, runs: int, updates: int | None,
+           out: str) -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--runs", type=int, default=runs, help=f"independent runs (default {runs})")
+    ap.add_argument("--updates", type=int, default=updates,
+                    help="PI² updates per run (default: the paper's)")
+    ap.add_argument("--seed", type=int, default=0, help="root seed (run i uses seed + i)")
+    ap.add_argument("--out", default=out, help="run directory for figures and the JSON summary")
+    return ap
+
+
+class Progress:
+    """A tqdm bar usable as the ``progress(done, total)`` callback of the protocols."""
+
+    def __init__(self, desc: str):
+        self.desc = desc
+        self.bar = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            self.bar = tqdm(total=total, desc=self.desc, unit="upd", leave=False)
+        self.bar.update(1)
+        if done >= total:
+            self.bar.close()
+            self.bar = None
