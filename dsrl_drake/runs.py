@@ -64,6 +64,9 @@ class PolicySpec:
     seds_objective: Literal["mse", "likelihood"] = "mse"
     fit_seed: int = 0
     reg_covar: float = 1e-6
+    # uniform s0 when the demos carry no stiffness (Rey Sec. 5.3): a number gives an
+    # isotropic stiffness (one output), a list a diagonal one (one per dimension)
+    default_stiffness: float | list[float] | None = None
 
     def __post_init__(self):
         if (self.demos is None) == (self.file is None):
@@ -78,13 +81,25 @@ class WallSpec:
 
 @dataclass
 class ScenarioSpec:
-    """The kinematic reference scenario of Rey Sec. 3-4 (world-frame numbers)."""
+    """Where rollouts happen.
 
-    type: Literal["reference"] = "reference"
+    ``type: reference``: the kinematic reference of Rey Sec. 3-4 (the cost sees
+    the integrated reference).  ``type: point_mass``: the impedance-controlled
+    point mass of Rey Sec. 5 (the cost sees the measured trajectory and the
+    applied stiffness); ``point_mass`` holds :class:`~dsrl_drake.impedance.PointMassConfig`
+    fields (``dt``/``n_steps`` come from here), where ``field.path: initial_reference``
+    places the ridge of the divergent field on the initial policy's reference, and
+    ``situations`` lists the situations every rollout is evaluated in (their costs
+    combine as the task's ``situation_reduce`` says).
+    """
+
+    type: Literal["reference", "point_mass"] = "reference"
     starts: list[list[float]] | None = None  # default: the mean demo start
     dt: float = 0.01
     n_steps: int = 500
     obstacle: list[WallSpec] | None = None  # walls that stop the motion (Rey Sec. 4.3)
+    point_mass: dict = field(default_factory=dict)
+    situations: list[dict] | None = None
 
 
 @dataclass
@@ -98,6 +113,9 @@ class ExplorationSpec:
     variance: float = 1.0  # uniform variance (diagonal)
     margin: float = 1e-6  # stable: negative-definiteness margin
     base: Literal["homogeneous", "diagonal"] = "homogeneous"  # stable: variances from
+    # scales of the non-velocity blocks (own units), e.g. {stiffness: {mu: 2.0,
+    # mode: absolute}}: see dsrl_drake.exploration.homogeneous_variances
+    block_scales: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -188,10 +206,13 @@ def build_policy(spec: PolicySpec, base: Path | None = None):
                                 objective=spec.seds_objective)
         if spec.parameterization != policy.parameterization:
             policy = policy.with_parameterization(spec.parameterization)
+        if spec.default_stiffness is not None:
+            raise ConfigError("policy.default_stiffness is not supported with init: seds")
     else:
         policy = GmrPolicy.fit(demos, spec.n_components, seed=spec.fit_seed,
                                reg_covar=spec.reg_covar,
-                               parameterization=spec.parameterization)
+                               parameterization=spec.parameterization,
+                               default_stiffness=spec.default_stiffness)
     return policy, demos
 
 
@@ -200,10 +221,49 @@ def build_sampler(spec: ExplorationSpec, policy: GmrPolicy):
     if spec.type == "diagonal" or (spec.type == "stable" and spec.base == "diagonal"):
         variances = np.full(policy.n_params, spec.variance)
     else:
-        variances = homogeneous_variances(policy, spec.mu_v, mode=spec.mode, floor=spec.floor)
+        variances = homogeneous_variances(policy, spec.mu_v, mode=spec.mode, floor=spec.floor,
+                                          block_scales=spec.block_scales)
     if spec.type == "stable":
         return StableNoise(policy, variances, margin=spec.margin)
     return DiagonalNoise(variances)
+
+
+def point_mass_config(cfg: RunConfig, policy: GmrPolicy, starts: np.ndarray):
+    """The :class:`~dsrl_drake.impedance.PointMassConfig` and situations of a config."""
+    from .impedance import PointMassConfig, Situation
+    from .policy import rollout
+
+    sc = cfg.scenario
+    pm = json_copy(sc.point_mass)
+    for k in ("dt", "n_steps"):
+        if k in pm:
+            raise ConfigError(f"scenario.point_mass.{k}: set it as scenario.{k}")
+    pm.update(dt=sc.dt, n_steps=sc.n_steps)
+    fld = pm.get("field")
+    if isinstance(fld, dict) and fld.get("path") == "initial_reference":
+        ref = rollout(policy, starts[0], sc.dt, sc.n_steps)
+        fld["path"] = ref[::5, :2].tolist() + [ref[-1, :2].tolist()]
+    pmc = from_dict(PointMassConfig, pm, "config.scenario.point_mass")
+    situations = None
+    if sc.situations is not None:
+        situations = [from_dict(Situation, d, f"config.scenario.situations[{i}]")
+                      for i, d in enumerate(sc.situations)]
+    return pmc, situations
+
+
+def _point_mass_backend(cfg: RunConfig, policy: GmrPolicy, starts, obstacle):
+    from .scenarios.point_mass import DrakePointMassBackend, NumpyPointMassBackend
+
+    if obstacle is not None:
+        raise ConfigError("scenario.obstacle is not modelled in the point_mass scenario")
+    pmc, situations = point_mass_config(cfg, policy, starts)
+    cls = NumpyPointMassBackend if cfg.backend == "numpy" else DrakePointMassBackend
+    return cls(policy, pmc, starts, situations)
+
+
+def json_copy(d):
+    """A deep copy of plain config data."""
+    return json.loads(json.dumps(d))
 
 
 def build_problem(cfg: RunConfig, base: Path | None = None) -> Problem:
@@ -227,7 +287,9 @@ def build_problem(cfg: RunConfig, base: Path | None = None) -> Problem:
         walls = [BoxObstacle(np.asarray(w.lower) - goal, np.asarray(w.upper) - goal)
                  for w in sc.obstacle]
         obstacle = BoxWalls(walls)
-    if cfg.backend == "numpy":
+    if sc.type == "point_mass":
+        backend = _point_mass_backend(cfg, policy, starts, obstacle)
+    elif cfg.backend == "numpy":
         from .rollouts.numpy_backend import NumpyReferenceBackend
 
         backend = NumpyReferenceBackend(policy, starts, sc.dt, sc.n_steps, obstacle=obstacle)
