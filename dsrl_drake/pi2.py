@@ -480,11 +480,12 @@ def control_cost_per_step(G, theta, eps, R) -> np.ndarray:
 class StructuredControl:
     """A control matrix that also offers structured products (no (..., n_out, P) arrays).
 
-    Subclasses implement ``__call__(x) -> G``, ``apply(x, v) -> G v``,
-    ``apply_T(x, y) -> G^T y`` and ``gram_diag(x, rinv) -> diag(G R^-1 G^T)`` for
-    control matrices whose Gram matrix is diagonal; the learner then computes
-    M eps = R^-1 G^T (G R^-1 G^T)^+ G eps and the control cost in O(K n_out n_in)
-    per state instead of O(n_out P).
+    Subclasses implement ``__call__(x) -> G`` and, on features ``F = prepare(x)``
+    (computed once per batch of states), ``apply(F, v) -> G v``,
+    ``apply_T(F, y) -> G^T y``, ``gram_diag(F, rinv) -> diag(G R^-1 G^T)`` (for
+    control matrices whose Gram matrix is diagonal) and ``activation(F) -> (..., P)``.
+    The learner then computes M eps = R^-1 G^T (G R^-1 G^T)^+ G eps and the control
+    cost in O(K n_out n_in) per state instead of O(n_out P).
     """
 
 
@@ -492,23 +493,32 @@ class GmrControlModel(StructuredControl):
     """The control matrix of a ``GmrPolicy`` (Rey Eq. (8)-(9), (42)-(43)).
 
     States may carry extra integrated dimensions beyond ``n_in`` (they are ignored).
+    Features are ``(x, h(x))``: the responsibilities are computed once per batch.
     """
 
     def __init__(self, policy):
         self.policy = policy
         self.n_in = int(policy.n_in)
+        self.kernel = np.asarray(policy.param_layout().kernel, dtype=int)
 
     def __call__(self, x):
         return self.policy.control_matrix(np.asarray(x, dtype=float)[..., : self.n_in])
 
-    def apply(self, x, v):
-        return self.policy.control_apply(np.asarray(x, dtype=float)[..., : self.n_in], v)
+    def prepare(self, x):
+        x = np.asarray(x, dtype=float)[..., : self.n_in]
+        return x, self.policy.responsibilities(x)
 
-    def apply_T(self, x, y):
-        return self.policy.control_apply_T(np.asarray(x, dtype=float)[..., : self.n_in], y)
+    def apply(self, F, v):
+        return self.policy.control_apply(F[0], v, h=F[1])
 
-    def gram_diag(self, x, rinv):
-        return self.policy.control_gram_diag(np.asarray(x, dtype=float)[..., : self.n_in], rinv)
+    def apply_T(self, F, y):
+        return self.policy.control_apply_T(F[0], y, h=F[1])
+
+    def gram_diag(self, F, rinv):
+        return self.policy.control_gram_diag(F[0], rinv, h=F[1])
+
+    def activation(self, F):
+        return F[1][..., self.kernel]
 
 
 def _diag_pinv(a: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -922,9 +932,10 @@ class Pi2Learner:
             cm = self.control_matrix
             ok = np.all(np.isfinite(states), axis=-1)
             xs = np.where(ok[..., None], states, 0.0)
-            a = cm.gram_diag(xs, self._rinv)                          # (N, S, T, o)
-            y = _diag_pinv(a, cm.apply(xs, e))
-            val = (thRth + 2.0 * np.sum(cm.apply(xs, th) * y, axis=-1)
+            F = cm.prepare(xs)
+            a = cm.gram_diag(F, self._rinv)                           # (N, S, T, o)
+            y = _diag_pinv(a, cm.apply(F, e))
+            val = (thRth + 2.0 * np.sum(cm.apply(F, th) * y, axis=-1)
                    + np.sum(a * y * y, axis=-1))
             return np.where(ok, val, np.nan)
         for t0, t1, x in self._chunks(states, self.n_params):
@@ -1120,12 +1131,14 @@ class Pi2Learner:
                 cm = self.control_matrix
                 ok = np.all(np.isfinite(x), axis=-1)
                 xs = np.where(ok[..., None], x, 0.0)
-                y = _diag_pinv(cm.gram_diag(xs, self._rinv), cm.apply(xs, e))
-                Me = np.where(ok[..., None], self._rinv * cm.apply_T(xs, y), 0.0)
+                F = cm.prepare(xs)
+                y = _diag_pinv(cm.gram_diag(F, self._rinv), cm.apply(F, e))
+                Me = np.where(ok[..., None], self._rinv * cm.apply_T(F, y), 0.0)
+                act = cm.activation(F)
             else:
                 G, ok, xs = self._G(x)
                 Me = np.where(ok[..., None], _project(G, e, self._rinv), 0.0)  # (N, S, Tc, P)
-            act = np.asarray(self.basis_activation(xs), dtype=float)
+                act = np.asarray(self.basis_activation(xs), dtype=float)
             if act.shape != x.shape[:-1] + (P,):
                 raise ValueError(f"basis_activation must return (..., {P}), got {act.shape}")
             act = np.where(ok[..., None] & np.isfinite(act), act, 0.0)

@@ -142,6 +142,12 @@ class GmrPolicy:
         L = np.linalg.cholesky(sx)
         eye = np.broadcast_to(np.eye(n_in), sx.shape)
         self._Linv = np.linalg.solve(L, eye)  # (K, n_in, n_in), lower triangular
+        # Quadratic forms as matmuls: (x-mu)^T P (x-mu) = vec(x x^T).vec(P) - 2 x.(P mu) + c
+        prec = np.swapaxes(self._Linv, 1, 2) @ self._Linv
+        mu_x = means[:, :n_in]
+        self._quad_P = prec.reshape(K, n_in * n_in).T.copy()          # (n_in^2, K)
+        self._quad_Pmu = np.einsum("kij,kj->ik", prec, mu_x)           # (n_in, K)
+        self._quad_c = np.einsum("ki,kij,kj->k", mu_x, prec, mu_x)     # (K,)
         self._log_norm = (np.log(self._priors) - np.log(np.diagonal(L, axis1=1, axis2=2)).sum(1)
                           - 0.5 * n_in * np.log(2 * np.pi))
         # Demonstrated regression, Rey Eq. (2): A = S_yx S_x^-1, b = mu_y - A mu_x.
@@ -339,9 +345,10 @@ class GmrPolicy:
         return self._log_resp(x)
 
     def _log_resp(self, x: np.ndarray) -> np.ndarray:
-        diff = x[..., None, :] - self._means[:, : self._n_in]
-        z = np.einsum("kij,...kj->...ki", self._Linv, diff)
-        logp = self._log_norm - 0.5 * np.einsum("...ki,...ki->...k", z, z)
+        n = self._n_in
+        xx = (x[..., :, None] * x[..., None, :]).reshape(x.shape[:-1] + (n * n,))
+        quad = xx @ self._quad_P - 2.0 * (x @ self._quad_Pmu) + self._quad_c
+        logp = self._log_norm - 0.5 * np.maximum(quad, 0.0)
         m = logp.max(axis=-1, keepdims=True)  # log-sum-exp, inline (scipy's costs ~50 us)
         m = np.where(np.isfinite(m), m, 0.0)
         return logp - (m + np.log(np.sum(np.exp(logp - m), axis=-1, keepdims=True)))
@@ -399,21 +406,28 @@ class GmrPolicy:
         return control_matrix_from(h, x, self._n_out)
 
     # Structured products with G (no (..., n_out, P) array): used by the learner.
-    def control_apply(self, x, v) -> np.ndarray:
+    # ``h`` may pass precomputed responsibilities of ``x`` (then x is not re-checked).
+    def _x_h(self, x, h):
+        if h is None:
+            x = self._check_x(x)
+            return x, np.exp(self._log_resp(x))
+        return np.asarray(x, float), np.asarray(h, float)
+
+    def control_apply(self, x, v, h=None) -> np.ndarray:
         """G(x) v for ``v (..., P)``, shape (..., n_out): sum_k h_k (A_v^k x + b_v^k)."""
-        x = self._check_x(x)
+        x, h = self._x_h(x, h)
         A, b = unpack_theta(np.asarray(v, float), self.n_components, self._n_out, self._n_in)
-        return self._evaluate(x, A, b)
+        lin = np.einsum("...koi,...i->...ko", A, x) + b
+        return np.einsum("...k,...ko->...o", h, lin)
 
-    def control_apply_T(self, x, y) -> np.ndarray:
+    def control_apply_T(self, x, y, h=None) -> np.ndarray:
         """G(x)^T y for ``y (..., n_out)``, shape (..., P)."""
-        x = self._check_x(x)
-        h = np.exp(self._log_resp(x))
+        x, h = self._x_h(x, h)
         y = np.asarray(y, float)
-        A = h[..., :, None, None] * y[..., None, :, None] * x[..., None, None, :]
-        return pack_theta(A, h[..., :, None] * y[..., None, :])
+        hy = h[..., :, None] * y[..., None, :]  # (..., K, o)
+        return pack_theta(hy[..., :, :, None] * x[..., None, None, :], hy)
 
-    def control_gram_diag(self, x, rinv) -> np.ndarray:
+    def control_gram_diag(self, x, rinv, h=None) -> np.ndarray:
         """Diagonal of G(x) R^-1 G(x)^T for diagonal ``R^-1 = diag(rinv) (P,)``.
 
         The Gram matrix of a GMR control matrix is diagonal (its rows have
@@ -421,12 +435,11 @@ class GmrPolicy:
         sum_k h_k^2 (sum_d x_d^2 rinv[A^k_jd] + rinv[b^k_j]).  As sum_k h_k = 1,
         sum_k h_k^2 >= 1/K, so it never underflows.
         """
-        x = self._check_x(x)
-        h2 = np.exp(2.0 * self._log_resp(x))
+        x, h = self._x_h(x, h)
         RA, Rb = unpack_theta(np.asarray(rinv, float), self.n_components, self._n_out,
                               self._n_in)
         lin = np.einsum("koi,...i->...ko", RA, x * x) + Rb
-        return np.einsum("...k,...ko->...o", h2, lin)
+        return np.einsum("...k,...ko->...o", h * h, lin)
 
     def __repr__(self) -> str:
         blocks = ", ".join(f"{n}:{s}" for n, s in self._blocks)

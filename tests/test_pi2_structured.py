@@ -16,18 +16,21 @@ def test_structured_products_match_dense_G(nshape_policy, rng):
     p = nshape_policy
     cm = GmrControlModel(p)
     x = rng.normal(size=(3, 5, 2)) * 30
+    F = cm.prepare(x)
     G = p.control_matrix(x)
     v = rng.normal(size=p.n_params)
     y = rng.normal(size=(3, 5, 2))
     rinv = rng.uniform(0.5, 2.0, size=p.n_params)
-    np.testing.assert_allclose(cm.apply(x, v), G @ v, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(cm.apply_T(x, y), np.einsum("...op,...o->...p", G, y),
+    np.testing.assert_allclose(cm.apply(F, v), G @ v, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(cm.apply_T(F, y), np.einsum("...op,...o->...p", G, y),
                                rtol=1e-12, atol=1e-14)
     gram = np.einsum("...op,p,...qp->...oq", G, rinv, G)
-    np.testing.assert_allclose(cm.gram_diag(x, rinv), np.diagonal(gram, axis1=-2, axis2=-1),
+    np.testing.assert_allclose(cm.gram_diag(F, rinv), np.diagonal(gram, axis1=-2, axis2=-1),
                                rtol=1e-12)
     off = gram - np.einsum("...o,oq->...oq", np.diagonal(gram, axis1=-2, axis2=-1), np.eye(2))
     assert np.abs(off).max() == 0.0  # disjoint row supports: the Gram matrix is diagonal
+    np.testing.assert_array_equal(cm.activation(F),
+                                  p.responsibilities(x)[..., p.param_layout().kernel])
 
 
 @pytest.mark.parametrize("update", ["pibb", "pi2"])
