@@ -19,7 +19,9 @@ def main(argv=None):
     args = parser(__doc__, runs=5, updates=None, out="runs/fig2").parse_args(argv)
     out = Path(args.out)
     summary = {"exploration": "homogeneous, relative mode (mu_v = 0.1 x local GMR speed)",
-               "temperature": "range (Rey Alg. 1 line 19)", "units": "mm"}
+               "temperature": "median (the authors' code; fig3 compares it with the range "
+                              "rule of Rey Alg. 1)",
+               "units": "mm"}
     for shape in ("nshape", "pshape"):
         res = run_protocol(CONFIGS / f"fig2_{shape}.yaml", args.runs, n_updates=args.updates,
                            seed=args.seed, progress=Progress(shape))

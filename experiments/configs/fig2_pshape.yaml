@@ -19,7 +19,10 @@ exploration:
 pi2:
   n_rollouts: 10
   update: pibb
-  temperature: range               # lambda = (max S - min S) / 10 (Alg. 1 line 19)
+  # lambda = (median S - min S) / 10, the normalisation of the authors' published code;
+  # Rey Alg. 1 line 19 uses (max S - min S) / 10, which a single diverging rollout
+  # (common with the unconstrained GMR) turns into near-uniform weights. fig3 reports both.
+  temperature: median
   annealing: rey                   # alpha = max(1/n_iter, 0.1) (Alg. 1 line 11)
 task:
   R: 0.0005                        # Eq. (39)
