@@ -364,3 +364,46 @@ def make_term(spec: dict) -> CostTerm:
         return cls(**spec)
     except TypeError as exc:
         raise ValueError(f"cost term {typ!r}: {exc}") from None
+
+
+def min_path_length(start, goal, boxes, clearance: float = 0.0) -> float:
+    """Shortest collision-free path length from ``start`` to ``goal`` among 2-D boxes.
+
+    The minimal path length that Rey App. B subtracts (8.815 for the paper's
+    geometry), recomputed for any set of axis-aligned boxes ``[(lower, upper), ...]``:
+    Dijkstra on the visibility graph of the box corners (exact for polygonal
+    obstacles in the plane; ``clearance`` inflates the boxes).
+    """
+    start = as_float_array("start", start, ndim=1, shape=(2,))
+    goal = as_float_array("goal", goal, ndim=1, shape=(2,))
+    rects = [(np.asarray(lo, float) - clearance, np.asarray(hi, float) + clearance)
+             for lo, hi in boxes]
+    nodes = [start, goal]
+    for lo, hi in rects:
+        nodes += [np.array([lo[0], lo[1]]), np.array([lo[0], hi[1]]),
+                  np.array([hi[0], lo[1]]), np.array([hi[0], hi[1]])]
+
+    def inside_open(p, lo, hi, tol=1e-9):
+        return np.all(p > lo + tol) and np.all(p < hi - tol)
+
+    def visible(a, b):
+        # sampled check of the open segment against the open boxes (corners may touch)
+        for t in np.linspace(0, 1, 401)[1:-1]:
+            p = a + t * (b - a)
+            if any(inside_open(p, lo, hi) for lo, hi in rects):
+                return False
+        return True
+
+    n = len(nodes)
+    dist = np.full(n, np.inf)
+    dist[0] = 0.0
+    done = np.zeros(n, bool)
+    for _ in range(n):
+        i = int(np.argmin(np.where(done, np.inf, dist)))
+        if not np.isfinite(dist[i]):
+            break
+        done[i] = True
+        for j in range(n):
+            if not done[j] and visible(nodes[i], nodes[j]):
+                dist[j] = min(dist[j], dist[i] + float(np.linalg.norm(nodes[j] - nodes[i])))
+    return float(dist[1])

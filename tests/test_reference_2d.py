@@ -5,29 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dsrl_drake.policy import GmrPolicy, rollout
+from dsrl_drake.policy import rollout
 from dsrl_drake.scenarios import ReferenceDiagram, build_reference_diagram, simulate_reference
+from dsrl_drake.testing import random_gmr_policy
 
 
-def make_policy(rng, n_in=2, extra=(), n_stiff=0, K=3, scale=1.0):
-    """A contracting GMR built from a joint Gaussian y = A x + b + noise per kernel."""
-    blocks = [("velocity", n_in)] + [(name, 1) for name in extra]
-    if n_stiff:
-        blocks.append(("stiffness", n_stiff))
-    n_out = sum(s for _, s in blocks)
-    means, covs = [], []
-    for _ in range(K):
-        mu_x = rng.normal(size=n_in) * scale
-        M = rng.normal(size=(n_in, n_in))
-        S = (M @ M.T + n_in * np.eye(n_in)) * scale**2
-        A = 0.3 * rng.normal(size=(n_out, n_in))
-        A[:n_in] -= np.eye(n_in)
-        b = rng.normal(size=n_out) * scale
-        C = 0.1 * np.eye(n_out) * scale**2
-        means.append(np.concatenate([mu_x, A @ mu_x + b]))
-        covs.append(np.block([[S, S @ A.T], [A @ S, A @ S @ A.T + C]]))
-    return GmrPolicy(rng.uniform(0.5, 1.5, K), np.array(means), np.array(covs), n_in,
-                     blocks=tuple(blocks))
+def make_policy(rng, **kw):
+    return random_gmr_policy(rng, **kw)
 
 
 DT = 0.01

@@ -92,3 +92,15 @@ def test_config_errors_are_clear():
         Task.from_config({"terms": [], "reduce": "sum"})
     with pytest.raises(ValueError, match="needs 2-D positions"):
         GoalCost(goal=[0, 0])(TrajectoryBatch(x=np.zeros((1, 1, 2, 1)), dt=1.0))
+
+
+def test_min_path_length_around_a_wall():
+    from dsrl_drake.tasks import min_path_length
+
+    # free space: straight line
+    assert min_path_length([0, 0], [3, 4], []) == pytest.approx(5.0)
+    # a thin wall between them: go around its top corners
+    wall = ([0.9, -1.0], [1.1, 1.0])
+    d = min_path_length([0, 0], [2, 0], [wall])
+    expected = np.hypot(0.9, 1.0) + 0.2 + np.hypot(0.9, 1.0)
+    assert d == pytest.approx(expected, rel=1e-9)

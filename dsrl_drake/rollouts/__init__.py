@@ -1,10 +1,27 @@
 """Rollout backends: given parameter vectors, return logged trajectories.
 
 All backends share one interface (``run(thetas, seeds=None) -> TrajectoryBatch``)
-and give the same trajectories for the same inputs, whatever the worker count.
+and give the same trajectories for the same inputs, whatever the worker count:
+``NumpyReferenceBackend`` (vectorized), ``DrakeReferenceBackend`` (Simulator),
+``ProcessPoolBackend`` and ``RayBackend`` (any backend, built once per worker
+from a picklable :class:`BackendSpec`).
 """
 
 from .base import RolloutBackend
 from .numpy_backend import NumpyReferenceBackend
+from .parallel import BackendSpec, ProcessPoolBackend, spec_for
 
-__all__ = ["RolloutBackend", "NumpyReferenceBackend"]
+__all__ = ["BackendSpec", "NumpyReferenceBackend", "ProcessPoolBackend", "RolloutBackend",
+           "spec_for"]
+
+
+def __getattr__(name):  # RayBackend imports ray lazily
+    if name == "RayBackend":
+        from .ray_backend import RayBackend
+
+        return RayBackend
+    if name == "DrakeReferenceBackend":
+        from .drake_backend import DrakeReferenceBackend
+
+        return DrakeReferenceBackend
+    raise AttributeError(name)

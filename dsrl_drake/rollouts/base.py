@@ -26,6 +26,26 @@ class RolloutBackend(Protocol):
     def close(self) -> None: ...
 
 
+class ReferenceBackendBase:
+    """Shared validation of the reference-scenario backends (numpy and Drake)."""
+
+    def __init__(self, policy, starts, dt: float, n_steps: int):
+        from .._checks import as_float_array, check_int, check_positive
+        from ..policy import GmrPolicy
+
+        if not isinstance(policy, GmrPolicy):
+            raise TypeError(f"policy must be a GmrPolicy, got {type(policy).__name__}")
+        self.policy = policy
+        self.starts = as_float_array("starts", np.atleast_2d(starts), ndim=2,
+                                     shape=(policy.n_integrated,))
+        self.dt = check_positive("dt", dt)
+        self.n_steps = check_int("n_steps", n_steps, minimum=1)
+        self.n_params = policy.n_params
+
+    def close(self) -> None:
+        pass
+
+
 def check_thetas(thetas, n_params: int) -> np.ndarray:
     """Validate a ``(N, P)`` batch of parameter vectors (NaN allowed: reported as failed)."""
     arr = np.asarray(thetas, dtype=float)

@@ -10,26 +10,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import as_float_array, check_int, check_positive
 from ..policy import GmrPolicy
 from ..tasks import TrajectoryBatch
-from .base import check_thetas
+from .base import ReferenceBackendBase, check_thetas
 
 
-class DrakeReferenceBackend:
+class DrakeReferenceBackend(ReferenceBackendBase):
     """Runs each rollout (and each start state) in one reused Drake diagram."""
 
     def __init__(self, policy: GmrPolicy, starts, dt: float, n_steps: int):
         from ..scenarios.reference_2d import build_reference_diagram
 
-        if not isinstance(policy, GmrPolicy):
-            raise TypeError(f"policy must be a GmrPolicy, got {type(policy).__name__}")
-        self.policy = policy
-        self.starts = as_float_array("starts", np.atleast_2d(starts), ndim=2,
-                                     shape=(policy.n_integrated,))
-        self.dt = check_positive("dt", dt)
-        self.n_steps = check_int("n_steps", n_steps, minimum=1)
-        self.n_params = policy.n_params
+        super().__init__(policy, starts, dt, n_steps)
         self.handle = build_reference_diagram(policy, self.dt, self.starts[0],
                                               log_outputs=False)
 
@@ -48,6 +40,3 @@ class DrakeReferenceBackend:
                 except (ValueError, RuntimeError):
                     failed[r] = True  # diverged or invalid theta: reported, worst cost
         return TrajectoryBatch(x=x, dt=self.dt, failed=failed)
-
-    def close(self) -> None:
-        pass

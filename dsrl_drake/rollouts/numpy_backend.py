@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import as_float_array, check_int, check_positive
 from ..policy import GmrPolicy, rollout
 from ..tasks import TrajectoryBatch
-from .base import check_thetas
+from .base import ReferenceBackendBase, check_thetas
 
 
-class NumpyReferenceBackend:
+class NumpyReferenceBackend(ReferenceBackendBase):
     """Integrates the reference of every rollout and start state at once (Rey Eq. (4)).
 
     Parameters
@@ -26,15 +25,8 @@ class NumpyReferenceBackend:
     """
 
     def __init__(self, policy: GmrPolicy, starts, dt: float, n_steps: int, obstacle=None):
-        if not isinstance(policy, GmrPolicy):
-            raise TypeError(f"policy must be a GmrPolicy, got {type(policy).__name__}")
-        self.policy = policy
-        self.starts = as_float_array("starts", np.atleast_2d(starts), ndim=2,
-                                     shape=(policy.n_integrated,))
-        self.dt = check_positive("dt", dt)
-        self.n_steps = check_int("n_steps", n_steps, minimum=1)
+        super().__init__(policy, starts, dt, n_steps)
         self.obstacle = obstacle
-        self.n_params = policy.n_params
 
     def run(self, thetas, seeds=None) -> TrajectoryBatch:
         thetas = check_thetas(thetas, self.n_params)
@@ -45,6 +37,3 @@ class NumpyReferenceBackend:
                         thetas=safe[:, None, :], obstacle=self.obstacle)
         failed = bad | ~np.all(np.isfinite(x), axis=(1, 2, 3))
         return TrajectoryBatch(x=x, dt=self.dt, failed=failed)
-
-    def close(self) -> None:
-        pass

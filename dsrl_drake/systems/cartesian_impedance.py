@@ -98,6 +98,7 @@ from ..cartesian import (
     task_jacobian,
     task_velocity,
 )
+from ._context import own_context
 
 __all__ = ["OMEGA_DT_MAX", "CartesianImpedanceController"]
 
@@ -283,11 +284,7 @@ class CartesianImpedanceController(LeafSystem):
 
     # ------------------------------------------------------------- parameters
     def _my_context(self, context: Context) -> Context:
-        try:
-            self.ValidateContext(context)
-        except RuntimeError:
-            return self.GetMyMutableContextFromRoot(context)
-        return context
+        return own_context(self, context)
 
     @staticmethod
     def _as_gains(gains: CartesianImpedanceGains | Mapping[str, float] | None

@@ -40,7 +40,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from .._checks import as_float_array, check_int, check_positive
 from ..impedance import _half_plane, _nearest_point, _segments_of
-from .impedance import _own_context
+from ._context import own_context
 
 __all__ = ["DivergentForceField", "HalfPlaneForce", "ViscousDamping"]
 
@@ -76,10 +76,10 @@ class _StateForceSystem(LeafSystem):
         return x
 
     def _set_scalar(self, context: Context, index: int, value: float) -> None:
-        _own_context(self, context).get_mutable_numeric_parameter(index).SetAtIndex(0, value)
+        own_context(self, context).get_mutable_numeric_parameter(index).SetAtIndex(0, value)
 
     def _get_scalar(self, context: Context, index: int) -> float:
-        return float(_own_context(self, context).get_numeric_parameter(index).GetAtIndex(0))
+        return float(own_context(self, context).get_numeric_parameter(index).GetAtIndex(0))
 
     def _calc_force(self, context: Context, output: BasicVector) -> None:  # pragma: no cover
         raise NotImplementedError
@@ -188,12 +188,12 @@ class HalfPlaneForce(_Switchable):
     def set_force(self, context: Context, force: Sequence[float]) -> None:
         """Set the force vector (finite, size ``dims``) in ``context`` (own or root)."""
         force = as_float_array("force", force, ndim=1, shape=(self.dims,))
-        _own_context(self, context).get_mutable_numeric_parameter(
+        own_context(self, context).get_mutable_numeric_parameter(
             self.force_index).SetFromVector(force)
 
     def get_force(self, context: Context) -> np.ndarray:
         """The current force vector in ``context`` (own or root)."""
-        return _own_context(self, context).get_numeric_parameter(
+        return own_context(self, context).get_numeric_parameter(
             self.force_index).CopyToVector()
 
     def _calc_force(self, context: Context, output: BasicVector) -> None:

@@ -51,6 +51,7 @@ from pydrake.systems.framework import (
 )
 
 from .._checks import as_float_array
+from ._context import own_context
 
 __all__ = ["GmrPolicySystem", "output_port_name"]
 
@@ -181,14 +182,7 @@ class GmrPolicySystem(LeafSystem):
 
     # ------------------------------------------------------------------ theta
     def _my_context(self, context: Context) -> Context:
-        """Accept this system's own context or the root (diagram) context."""
-        # Own context first (cheap); a root context takes the exception path (~0.1 ms),
-        # so per-rollout code should keep the subcontext (GetMyMutableContextFromRoot).
-        try:
-            self.ValidateContext(context)
-        except RuntimeError:
-            return self.GetMyMutableContextFromRoot(context)
-        return context
+        return own_context(self, context)
 
     def set_theta(self, context: Context, theta: Sequence[float]) -> None:
         """Set theta (shape ``(n_params,)``, finite) in ``context``.

@@ -46,17 +46,9 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from .._checks import check_int, check_positive
 from ..impedance import _check_bounds, _impedance_force
+from ._context import own_context
 
 __all__ = ["VariableImpedanceController"]
-
-
-def _own_context(system: LeafSystem, context: Context) -> Context:
-    """Accept ``system``'s own Context or the root Context of a Diagram holding it."""
-    try:
-        system.ValidateContext(context)
-    except RuntimeError:
-        return system.GetMyMutableContextFromRoot(context)
-    return context
 
 
 class VariableImpedanceController(LeafSystem):
@@ -137,19 +129,19 @@ class VariableImpedanceController(LeafSystem):
     # ------------------------------------------------------------- parameters
     def get_params(self, context: Context) -> dict[str, float]:
         """``{"mass", "s_min", "s_max"}`` from ``context`` (own or root Context)."""
-        p = _own_context(self, context).get_numeric_parameter(self.params_index).value()
+        p = own_context(self, context).get_numeric_parameter(self.params_index).value()
         return {"mass": float(p[0]), "s_min": float(p[1]), "s_max": float(p[2])}
 
     def set_mass(self, context: Context, mass: float) -> None:
         """Set m (> 0) in ``context`` (own or root); keep it equal to the plant's."""
         mass = check_positive("mass", mass)
-        _own_context(self, context).get_mutable_numeric_parameter(
+        own_context(self, context).get_mutable_numeric_parameter(
             self.params_index).SetAtIndex(0, mass)
 
     def set_stiffness_bounds(self, context: Context, s_min: float, s_max: float) -> None:
         """Set the clamp bounds (``0 <= s_min <= s_max``) in ``context`` (own or root)."""
         s_min, s_max = _check_bounds(s_min, s_max)
-        p = _own_context(self, context).get_mutable_numeric_parameter(self.params_index)
+        p = own_context(self, context).get_mutable_numeric_parameter(self.params_index)
         p.SetAtIndex(1, s_min)
         p.SetAtIndex(2, s_max)
 

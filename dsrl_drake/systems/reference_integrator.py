@@ -44,6 +44,7 @@ from pydrake.systems.framework import (
 )
 
 from .._checks import as_float_array, check_positive
+from ._context import own_context
 from .gmr_policy import STIFFNESS_BLOCK, VELOCITY_BLOCK, output_port_name
 
 __all__ = ["DEFAULT_STATE_NAMES", "ReferenceIntegrator"]
@@ -172,13 +173,7 @@ class ReferenceIntegrator(LeafSystem):
 
     # ------------------------------------------------------------------ state
     def _my_context(self, context: Context) -> Context:
-        # Own context first (cheap); a root context takes the exception path (~0.1 ms),
-        # so per-rollout code should keep the subcontext (GetMyMutableContextFromRoot).
-        try:
-            self.ValidateContext(context)
-        except RuntimeError:
-            return self.GetMyMutableContextFromRoot(context)
-        return context
+        return own_context(self, context)
 
     def set_initial_state(self, context: Context, x0: Sequence[float]) -> None:
         """Set the integrator state ``[x^ref_0, phi^ref_0, ...]`` in ``context``.
