@@ -55,25 +55,29 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def _progress_bar(desc: str):
+    """A ``progress(done, total, record)`` callback drawing a tqdm bar."""
+    from tqdm import tqdm
+
+    bar = None
+
+    def progress(done: int, total: int, record: dict) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=total, initial=done - 1, desc=desc, unit="upd")
+        bar.update(1)
+        cost = record.get("total/noiseless", float("nan"))
+        bar.set_postfix(cost=f"{cost:.4g}" if cost is not None else "nan")
+        if done >= total:
+            bar.close()
+
+    return progress
+
+
 def cmd_learn(args) -> int:
     from .runs import run_learning
 
-    progress = None
-    try:
-        from tqdm import tqdm
-
-        bar = None
-
-        def progress(done: int, total: int, record: dict) -> None:
-            nonlocal bar
-            if bar is None:
-                bar = tqdm(total=total, initial=done - 1, desc="updates", unit="upd")
-            bar.update(1)
-            bar.set_postfix(cost=f"{record.get('nominal_total', float('nan')):.4g}")
-            if done == total:
-                bar.close()
-    except ImportError:  # pragma: no cover
-        pass
+    progress = _progress_bar("updates")
     if args.resume:
         run_dir = run_learning(resume=args.resume, progress=progress)
     else:
@@ -99,12 +103,9 @@ def cmd_demo(args) -> int:
         demos.save(out / f"{shape.lower()}_policy_demos.npz")
         written.append(plot_policy(policy, demos, path=out / f"fig1_{shape.lower()}.png",
                                    title=f"{shape}: GMR from 3 demos, 4 Gaussians"))
-    try:
-        from .runs import demo_learning
-    except ImportError:
-        demo_learning = None
-    if demo_learning is not None:
-        written += demo_learning(out, seed=args.seed)
+    from .runs import demo_learning
+
+    written += demo_learning(out, seed=args.seed, progress=_progress_bar("N-shape via-points"))
     print("dsrl demo wrote:")
     for w in written:
         print(f"  {w}")

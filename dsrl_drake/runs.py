@@ -549,7 +549,7 @@ def finalize_run(run_dir: Path, problem: Problem, learner: Pi2Learner,
     return summary
 
 
-def demo_learning(out: Path, seed: int = 0) -> list[Path]:
+def demo_learning(out: Path, seed: int = 0, progress=None) -> list[Path]:
     """The N-shape via-point learning of ``dsrl demo`` (seconds)."""
     cfg_path = Path(__file__).resolve().parent.parent / "experiments" / "configs" / \
         "fig2_nshape.yaml"
@@ -560,6 +560,6 @@ def demo_learning(out: Path, seed: int = 0) -> list[Path]:
         import shutil
 
         shutil.rmtree(run_dir)
-    run_learning(cfg, out=run_dir)
+    run_learning(cfg, out=run_dir, progress=progress)
     return [run_dir / "learning_curve.png", run_dir / "policy_final.png",
             run_dir / "summary.json"]
