@@ -191,8 +191,24 @@ def _load_demos(spec: DemoSpec, base: Path | None) -> Demonstrations:
     return d
 
 
+_POLICY_CACHE: dict = {}
+
+
 def build_policy(spec: PolicySpec, base: Path | None = None):
-    """The initial policy (and its demos) from a :class:`PolicySpec`."""
+    """The initial policy (and its demos) from a :class:`PolicySpec`.
+
+    Fits are deterministic (seeded) and policies immutable, so identical specs share
+    one fit within a process (a protocol comparing methods fits once).
+    """
+    key = (json.dumps(to_dict(spec), sort_keys=True), str(base))
+    if key not in _POLICY_CACHE:
+        if len(_POLICY_CACHE) > 32:
+            _POLICY_CACHE.clear()
+        _POLICY_CACHE[key] = _build_policy(spec, base)
+    return _POLICY_CACHE[key]
+
+
+def _build_policy(spec: PolicySpec, base: Path | None):
     if spec.file is not None:
         path = Path(spec.file)
         if not path.is_absolute() and base is not None and not path.exists():

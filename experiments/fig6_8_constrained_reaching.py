@@ -132,11 +132,11 @@ def main(argv=None):
     summary = {"min_path_length": L, "runs": args.runs,
                "stable": st.summary(), "unconstrained": results["unconstrained"].summary(),
                "final_stable_policies": {"max_sym_eig": worst_eig, "max_b_residual": worst_b}}
-    n = len(curves["stable"])
+    n = max(1, len(curves["stable"]) // 4)  # the first quarter of the updates
     summary["claims"] = {
         "stable_final_median_lower": bool(curves["stable"][-1] < curves["unconstrained"][-1]),
-        "stable_falls_faster": bool(np.mean(curves["stable"][: n // 4])
-                                    < np.mean(curves["unconstrained"][: n // 4])),
+        "stable_falls_faster": bool(np.mean(curves["stable"][:n])
+                                    < np.mean(curves["unconstrained"][:n])),
         "median_total_curve_stable": curves["stable"],
         "median_total_curve_unconstrained": curves["unconstrained"],
     }
