@@ -199,11 +199,13 @@ def plot_run_policy(problem, final_policy, x_initial, x_final, path, *, title=No
     goal = final_policy.goal
     arrays = [np.asarray(x_initial)[..., :2], np.asarray(x_final)[..., :2],
               final_policy.means[:, :2] + goal]
+    sc = problem.config.scenario
+    if sc.obstacle:
+        arrays += [np.array([w.lower, w.upper], float) for w in sc.obstacle]
     xlim, ylim = workspace_limits(*arrays)
     streamlines(ax, final_policy, xlim, ylim, offset=goal, color="tab:blue", density=1.0)
     gaussian_ellipses(ax, final_policy,
                       offset=np.r_[goal, np.zeros(final_policy.means.shape[1] - 2)])
-    sc = problem.config.scenario
     if sc.obstacle:
         draw_walls(ax, [(w.lower, w.upper) for w in sc.obstacle])
     for i, tr in enumerate(np.asarray(x_initial)):
