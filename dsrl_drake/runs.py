@@ -129,6 +129,11 @@ class RunConfig:
     exploration: ExplorationSpec = field(default_factory=ExplorationSpec)
     pi2: dict = field(default_factory=dict)
     backend: Literal["numpy", "drake"] = "numpy"
+    # where rollouts run: in this process, a local process pool (workers build the
+    # scenario once), or Ray actors (a local instance, or ray_address of a cluster)
+    parallel: Literal["none", "pool", "ray"] = "none"
+    workers: int | None = None
+    ray_address: str | None = None
     n_updates: int = 50
     seed: int = 0
     out: str | None = None
@@ -315,10 +320,25 @@ def build_problem(cfg: RunConfig, base: Path | None = None) -> Problem:
         if obstacle is not None:
             raise ConfigError("backend 'drake' does not model the box obstacle; use 'numpy'")
         backend = DrakeReferenceBackend(policy, starts, sc.dt, sc.n_steps)
-    backend = WorldFrame(backend, goal)
+    backend = WorldFrame(_parallelize(cfg, backend), goal)
     pi2 = Pi2Config.from_dict({"R": task.R, **cfg.pi2, "seed": cfg.seed})
     sampler = build_sampler(cfg.exploration, policy)
     return Problem(cfg, demos, policy, task, backend, sampler, pi2)
+
+
+def _parallelize(cfg: RunConfig, backend):
+    """Wrap an in-process backend into a process pool or Ray backend (same results)."""
+    if cfg.parallel == "none":
+        return backend
+    from .rollouts.parallel import ProcessPoolBackend, spec_for
+
+    spec = spec_for(backend)
+    backend.close()
+    if cfg.parallel == "pool":
+        return ProcessPoolBackend(spec, n_workers=cfg.workers)
+    from .rollouts.ray_backend import RayBackend
+
+    return RayBackend(spec, address=cfg.ray_address, n_workers=cfg.workers)
 
 
 class WorldFrame:
@@ -341,6 +361,10 @@ class WorldFrame:
         tb.x = tb.x + off
         tb.policy_states = ps
         return tb
+
+    @property
+    def last_stats(self):
+        return getattr(self.inner, "last_stats", None)
 
     def close(self):
         self.inner.close()
@@ -382,20 +406,45 @@ def train(problem: Problem, learners: Sequence[Pi2Learner], n_updates: int, *,
         sizes = [a[0].shape[0] for a in asks]
         nominal = np.stack([lr.theta for lr in learners])
         thetas = np.concatenate([a[0] for a in asks] + [nominal])
-        tb = problem.backend.run(thetas)
+        seeds = np.concatenate([rollout_seeds(lr, n) for lr, n in zip(learners, sizes)]
+                               + [[nominal_seed(lr) for lr in learners]])
+        tb = problem.backend.run(thetas, seeds)
         costs = problem.task.cost(tb)
         offs = np.cumsum([0] + sizes)
         n_tot = offs[-1]
         records = []
+        stats = getattr(problem.backend, "last_stats", None)
         for i, lr in enumerate(learners):
             res = _result(costs, tb, slice(offs[i], offs[i + 1]))
             nom = _result(costs, tb, slice(n_tot + i, n_tot + i + 1))
             rec = lr.tell(res, noiseless=None if lr.config.include_nominal else nom)
+            if tb.failed is not None:
+                rec["n_backend_failed"] = int(np.sum(tb.failed[offs[i]:offs[i + 1]]))
+            if stats is not None and len(learners) == 1:
+                rec["n_retried"] = int(getattr(stats, "retried", 0))
             histories[i].append(rec)
             records.append(rec)
         if on_update is not None:
             on_update(u, records)
     return histories
+
+
+def rollout_seeds(learner: Pi2Learner, n: int) -> np.ndarray:
+    """Integer seeds of the rollouts of the learner's current update (stochastic scenes).
+
+    Derived from ``SeedSequence(seed, spawn_key=(u, r, 1))``: independent of the noise
+    streams, of the worker count and of how the run is split into sittings.
+    """
+    u = learner.update_index
+    return np.array([np.random.SeedSequence(learner.config.seed, spawn_key=(u, r, 1))
+                     .generate_state(1)[0] for r in range(n)], dtype=np.int64)
+
+
+def nominal_seed(learner: Pi2Learner) -> int:
+    """Seed of the noiseless evaluation rollout of the current update."""
+    u = learner.update_index
+    return int(np.random.SeedSequence(learner.config.seed, spawn_key=(u, 2**20, 1))
+               .generate_state(1)[0])
 
 
 # -------------------------------------------------------------------- run dirs
@@ -437,6 +486,29 @@ def _jsonable(v):
     if isinstance(v, np.bool_):
         return bool(v)
     return v
+
+
+def _atomic_savez(path: Path, **arrays) -> None:
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def append_theta(run_dir: Path, theta: np.ndarray) -> None:
+    """Append the theta after an update to ``thetas.npz`` (row u+1; row 0 = initial)."""
+    path = Path(run_dir) / "thetas.npz"
+    with np.load(path, allow_pickle=False) as z:
+        rows = z["thetas"]
+    _atomic_savez(path, thetas=np.vstack([rows, np.asarray(theta, float)[None]]))
+
+
+def load_thetas(run_dir) -> np.ndarray:
+    """``(n_updates_done + 1, P)``: the initial theta and the theta after each update."""
+    path = Path(run_dir) / "thetas.npz"
+    if not path.is_file():
+        raise FileNotFoundError(f"no thetas.npz in run directory {run_dir}")
+    with np.load(path, allow_pickle=False) as z:
+        return z["thetas"].copy()
 
 
 def write_history(run_dir: Path, history: list[dict]) -> None:
@@ -496,8 +568,15 @@ def run_learning(config=None, *, out=None, resume=None,
                                         control_matrix=_cm(problem.policy),
                                         basis_activation=_ba(problem.policy))
         history = json.loads((run_dir / "history.json").read_text())
+        n = learner.update_index
+        history = history[:n]  # a kill between checkpoint and history write
+        rows = load_thetas(run_dir)[: n + 1]  # ... or between theta append and checkpoint
+        if rows.shape[0] < n + 1:
+            rows = np.vstack([rows, learner.theta[None]])
+        _atomic_savez(run_dir / "thetas.npz", thetas=rows)
     else:
         learner = problem.make_learner(cfg.seed)
+        _atomic_savez(run_dir / "thetas.npz", thetas=learner.theta[None])
         problem.policy.save(run_dir / "policy_initial.npz")
         if problem.demos is not None:
             problem.demos.save(run_dir / "demos.npz")
@@ -505,6 +584,7 @@ def run_learning(config=None, *, out=None, resume=None,
 
     def on_update(u, records):
         history.append(_jsonable(records[0]))
+        append_theta(run_dir, learner.theta)
         _save_state(ckpt, learner.state())
         write_history(run_dir, history)
         n_done[0] += 1

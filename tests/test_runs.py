@@ -79,6 +79,12 @@ def test_resume_gives_identical_theta(tmp_path):
     run_learning(resume=part)
     with np.load(full / "policy_final.npz") as a, np.load(part / "policy_final.npz") as b:
         np.testing.assert_array_equal(a["theta"], b["theta"])
+    from dsrl_drake.runs import load_thetas
+
+    ta, tb = load_thetas(full), load_thetas(part)
+    assert ta.shape == (7, tb.shape[1])  # initial + 6 updates
+    np.testing.assert_array_equal(ta, tb)
+    np.testing.assert_allclose(ta[-1], np.load(full / "policy_final.npz")["theta"], atol=1e-12)
     ha = json.loads((full / "history.json").read_text())
     hb = json.loads((part / "history.json").read_text())
     assert [r["total/mean"] for r in ha] == [r["total/mean"] for r in hb]
@@ -111,6 +117,9 @@ def test_killed_process_resumes_identically(tmp_path):
     ref = run_learning(cfg, out=tmp_path / "ref")
     with np.load(ref / "policy_final.npz") as a, np.load(run / "policy_final.npz") as b:
         np.testing.assert_array_equal(a["theta"], b["theta"])
+    from dsrl_drake.runs import load_thetas
+
+    np.testing.assert_array_equal(load_thetas(ref), load_thetas(run))
 
 
 def test_numpy_and_drake_backends_same_costs():
@@ -152,3 +161,14 @@ def test_cli_learn_smoke(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "dsrl_drake.cli", "learn", str(tmp_path / "no")],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "config file not found" in bad.stderr
+
+
+def test_process_pool_run_equals_in_process(tmp_path):
+    """A run through the process pool ends with exactly the in-process theta."""
+    cfg = small_config(n_updates=3)
+    a = run_learning(cfg, out=tmp_path / "inproc")
+    b = run_learning(dict(cfg, parallel="pool", workers=2), out=tmp_path / "pool")
+    with np.load(a / "policy_final.npz") as x, np.load(b / "policy_final.npz") as y:
+        np.testing.assert_array_equal(x["theta"], y["theta"])
+    hist = json.loads((b / "history.json").read_text())
+    assert all(r["n_backend_failed"] == 0 for r in hist)
