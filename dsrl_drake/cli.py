@@ -1,4 +1,4 @@
-"""The ``dsrl`` command line: fit, plot, learn, demo.
+"""The ``dsrl`` command line: fit, plot, learn, demo, replay, dig.
 
 This module (with ``experiments/``) is the only place that parses arguments or
 draws progress bars; the library functions it calls take plain arguments.
@@ -141,6 +141,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="runs/demo")
     d.add_argument("--seed", type=int, default=0)
     d.set_defaults(func=cmd_demo)
+
+    from . import cli_viz
+
+    cli_viz.register(sub)
     return ap
 
 
