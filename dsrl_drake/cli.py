@@ -106,6 +106,9 @@ def cmd_demo(args) -> int:
     from .runs import demo_learning
 
     written += demo_learning(out, seed=args.seed, progress=_progress_bar("N-shape via-points"))
+    from .demo_stiffness import demo_divergent_field
+
+    written += demo_divergent_field(out, seed=args.seed)
     print("dsrl demo wrote:")
     for w in written:
         print(f"  {w}")

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import matplotlib
 
@@ -147,7 +148,7 @@ def plot_field_trajectories(path: PathLike, actual, *, reference=None,
                             field: DivergentFieldSpec | None = None, via_points=None,
                             goal=None, units: str = "mm", title: str | None = None,
                             actual_label: str = "actual", reference_label: str = "reference"
-                            ) -> os.PathLike:
+                            ) -> Path:
     """Trajectories in the divergent force field (Rey Fig. 9; Fig. 10 top left).
 
     Parameters
@@ -193,7 +194,7 @@ def plot_field_trajectories(path: PathLike, actual, *, reference=None,
 def plot_disturbance_trajectories(path: PathLike, panels: Sequence[Mapping], *,
                                   half_plane: HalfPlaneSpec, via_points=None, goal=None,
                                   units: str = "mm", suptitle: str | None = None
-                                  ) -> os.PathLike:
+                                  ) -> Path:
     """Trajectories with and without the half-plane disturbance (Rey Fig. 12), side by side.
 
     Parameters
@@ -242,7 +243,7 @@ def plot_stiffness_profile(path: PathLike, stiffness, dt: float, *, initial=None
                            reference_level: float | None = None,
                            reference_label: str = "field gain",
                            labels: Sequence[str] | None = None, units: str = "N/m",
-                           title: str | None = None) -> os.PathLike:
+                           title: str | None = None) -> Path:
     """Mean applied stiffness along the trajectory over runs, one panel per dimension.
 
     Parameters
@@ -324,7 +325,7 @@ def plot_stiffness_maps(path: PathLike, policy, thetas=None, *, xlim=None, ylim=
                         s_max: float = np.inf, vmax: float | None = None, n: int = 70,
                         labels: Sequence[str] | None = None, units: str = "mm",
                         stiffness_units: str = "N/m", title: str | None = None
-                        ) -> os.PathLike:
+                        ) -> Path:
     """Maps of the state-dependent applied stiffness (mean over ``thetas``), per dimension.
 
     With the Gaussians (magenta 1-sigma ellipses) and the via-points (green circles with
@@ -390,9 +391,9 @@ def plot_stiffness_maps(path: PathLike, policy, thetas=None, *, xlim=None, ylim=
 # ----------------------------------------------------------------- learning curves
 def plot_mean_learning_curves(path: PathLike, curves: Mapping[str, np.ndarray], *,
                               styles: Mapping[str, Mapping] | None = None, log: bool = True,
-                              band: Sequence[str] = (), xlabel: str = "update",
-                              ylabel: str | None = None, title: str | None = None
-                              ) -> os.PathLike:
+                              band: Sequence[str] = (), normalized: Sequence[str] = (),
+                              xlabel: str = "update", ylabel: str | None = None,
+                              title: str | None = None) -> Path:
     """Mean over runs of cost curves (Rey Fig. 11, Fig. 14a).
 
     Parameters
@@ -401,12 +402,21 @@ def plot_mean_learning_curves(path: PathLike, curves: Mapping[str, np.ndarray], 
         One row per run, one column per update (column u: the noiseless cost of the
         policy after u updates).
     styles : mapping name -> matplotlib kwargs, optional
+    log : bool
+        Log scale of the main panel.
     band : sequence of str
-        Names whose +/- 1 std over runs is shaded.
+        Names whose interquartile range over runs is shaded.
+    normalized : sequence of str
+        If given, a second panel shows these curves divided by their initial mean (linear
+        scale), so components of different size can be compared (e.g. stiffness and
+        via-point costs).
     """
-    fig, ax = plt.subplots(figsize=(5.8, 4.0))
     styles = dict(styles or {})
+    ncols = 2 if normalized else 1
+    fig, axes = plt.subplots(1, ncols, figsize=(5.8 * ncols, 4.0), squeeze=False)
+    ax = axes[0, 0]
     n_runs = 0
+    colors = {}
     for name, c in curves.items():
         c = np.atleast_2d(np.asarray(c, float))
         n_runs = max(n_runs, c.shape[0])
@@ -415,23 +425,43 @@ def plot_mean_learning_curves(path: PathLike, curves: Mapping[str, np.ndarray], 
         st = dict(lw=1.4)
         st.update(styles.get(name, {}))
         line, = ax.plot(u, mean, label=name, **st)
+        colors[name] = line.get_color()
         if name in band and c.shape[0] > 1:
-            sd = np.nanstd(c, 0)
-            lo = np.maximum(mean - sd, mean * 1e-3) if log else mean - sd
-            ax.fill_between(u, lo, mean + sd, color=line.get_color(), alpha=0.15, lw=0)
+            lo, hi = np.nanpercentile(c, [25, 75], axis=0)
+            ax.fill_between(u, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
     if log:
         ax.set_yscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel or f"noiseless cost, mean of {n_runs} runs")
+    if band and n_runs > 1:
+        ax.text(0.99, 0.99, "bands: interquartile range over runs", transform=ax.transAxes,
+                ha="right", va="top", fontsize=7, color="0.4")
     ax.legend(fontsize=7)
     if title:
         ax.set_title(title, fontsize=9)
+    if normalized:
+        ax2 = axes[0, 1]
+        for name in normalized:
+            if name not in curves:
+                continue
+            c = np.atleast_2d(np.asarray(curves[name], float))
+            mean = np.nanmean(c, 0)
+            st = dict(lw=1.6)
+            st.update(styles.get(name, {}))
+            st["color"] = colors[name]
+            ax2.plot(np.arange(c.shape[1]), mean / mean[0], label=name, **st)
+        ax2.axhline(1.0, color="0.6", lw=0.8, ls=":")
+        ax2.set_ylim(bottom=0)
+        ax2.set_xlabel(xlabel)
+        ax2.set_ylabel("mean cost / its initial value")
+        ax2.legend(fontsize=7)
+        ax2.set_title("relative to the initial policy", fontsize=9)
     return save_figure(fig, path)
 
 
 def plot_final_cost_boxplot(path: PathLike, values: Mapping[str, np.ndarray], *,
                             ylabel: str = "final cost", title: str | None = None,
-                            log: bool = False) -> os.PathLike:
+                            log: bool = False) -> Path:
     """Boxplots of final costs over runs, one box per variant (Rey Fig. 14b)."""
     fig, ax = plt.subplots(figsize=(4.2, 4.0))
     names = list(values)

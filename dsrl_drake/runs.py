@@ -262,8 +262,13 @@ def point_mass_config(cfg: RunConfig, policy: GmrPolicy, starts: np.ndarray):
     pm.update(dt=sc.dt, n_steps=sc.n_steps)
     fld = pm.get("field")
     if isinstance(fld, dict) and fld.get("path") == "initial_reference":
-        ref = rollout(policy, starts[0], sc.dt, sc.n_steps)
-        fld["path"] = ref[::5, :2].tolist() + [ref[-1, :2].tolist()]
+        # the ridge: the initial policy's reference from field.start (world frame;
+        # default: the first start), sampled every field.every steps
+        st = fld.pop("start", None)
+        every = int(fld.pop("every", 5))
+        x0 = starts[0] if st is None else np.asarray(st, float) - policy.goal
+        ref = rollout(policy, x0, sc.dt, sc.n_steps)
+        fld["path"] = ref[::every, :2].tolist() + [ref[-1, :2].tolist()]
     pmc = from_dict(PointMassConfig, pm, "config.scenario.point_mass")
     situations = None
     if sc.situations is not None:

@@ -184,9 +184,15 @@ class PathLengthCost(CostTerm):
 
 @dataclass
 class StiffnessCost(CostTerm):
-    """weight * ||s_{t_i}|| per step (Rey Eq. (49), (51))."""
+    """weight * ||s_{t_i}|| per step (Rey Eq. (49), (51)).
+
+    ``dims``: an isotropic (1-D) stiffness is applied to ``dims`` axes; its norm is
+    taken over the stiffness applied to all of them (``||[s, s]||`` in 2-D), so
+    isotropic and diagonal policies pay for the same physical stiffness.
+    """
 
     weight: float = 5e-4
+    dims: int | None = None
     name: str = "stiffness"
     kind: str = "step"
 
@@ -194,6 +200,8 @@ class StiffnessCost(CostTerm):
         if traj.stiffness is None:
             raise ValueError("the stiffness cost needs trajectories with logged stiffness")
         s = traj.stiffness
+        if self.dims and s.shape[-1] == 1:
+            s = np.broadcast_to(s, s.shape[:-1] + (int(self.dims),))
         return self.weight * np.sqrt(np.sum(s * s, axis=-1))
 
 

@@ -64,6 +64,5 @@ task:
     - {type: via_points, points: [[-28.7, -3.1], [-16.1, -40.3]], weight: 0.04}
     - {type: acceleration, weight: 2.0e-4}               # Eq. (51): 1e-3 per unit/s = 2e-4 per mm/s
     # Eq. (51) on the stiffness applied to BOTH axes, as for the diagonal twin:
-    # 2e-4 ||[s, s]|| = 2e-4 sqrt(2) |s| (the stiffness term takes the norm of the logged,
-    # 1-D isotropic stiffness, so sqrt(2) goes into its weight)
-    - {type: stiffness, weight: 2.8284271e-4}
+    # 2e-4 ||[s, s]|| (dims: 2 expands the isotropic stiffness before the norm)
+    - {type: stiffness, weight: 2.0e-4, dims: 2}

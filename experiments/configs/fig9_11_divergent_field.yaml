@@ -63,7 +63,8 @@ task:
   terms:
     - {type: goal, goal: [0.0, 0.0], weight: 0.04}     # Eq. (49): 1 per unit^2 = 1/25 per mm^2
     # The two turning points of the nominal path (top of the arch, bottom of the valley),
-    # on the ridge: the task is to hold the nominal path against the field.  The initial
+    # on the ridge (within 0.25 mm of its polyline): the task is to hold the nominal path
+    # against the field, whose force is zero there.  The initial
     # actual trajectory misses them by 11.0 and 11.2 mm (17 % of the 65 mm workspace
     # diameter; its reference by 6.9 and 10.9 mm: the field pushes it further off).
     - {type: via_points, points: [[-28.7, -3.1], [-16.1, -40.3]], weight: 0.04}
