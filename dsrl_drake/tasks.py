@@ -349,6 +349,17 @@ TERM_TYPES = {
 }
 
 
+# core modules that register scenario-specific cost terms when imported
+_TERM_PLUGINS = ("dsrl_drake.dmp",)
+
+
+def _load_plugins() -> None:
+    import importlib
+
+    for mod in _TERM_PLUGINS:
+        importlib.import_module(mod)
+
+
 def register_term(type_name: str, cls) -> None:
     """Make a new cost term class available to :meth:`Task.from_config`."""
     TERM_TYPES[type_name] = cls
@@ -360,6 +371,8 @@ def make_term(spec: dict) -> CostTerm:
         raise ValueError(f"each cost term needs a 'type' key, got {spec!r}")
     spec = dict(spec)
     typ = spec.pop("type")
+    if typ not in TERM_TYPES:
+        _load_plugins()
     if typ not in TERM_TYPES:
         raise ValueError(f"unknown cost term type {typ!r}; known: {sorted(TERM_TYPES)}")
     cls = TERM_TYPES[typ]

@@ -13,14 +13,20 @@ Port table (shared by every scenario, see ``DESIGN.md``):
   ``applied_stiffness``.
 - Disturbances (:class:`DivergentForceField`, :class:`HalfPlaneForce`,
   :class:`ViscousDamping`): in ``state``; out ``generalized_force``.
+- :class:`DmpSystem` (Buchli Eq. (14)-(22)): out ``q_d``, ``qd_d``, ``K_P``, ``phase``.
+- :class:`VariableGainPdController` (Buchli Eq. (20)): in ``q_d``, ``qd_d``, ``K_P``,
+  ``state``; out ``actuation``, ``applied_gains``, ``feedforward``.
 """
 
 from .cartesian_impedance import CartesianImpedanceController
 from .disturbances import DivergentForceField, HalfPlaneForce, ViscousDamping
+from .dmp import DmpSystem
 from .gmr_policy import GmrPolicySystem, output_port_name
 from .impedance import VariableImpedanceController
 from .reference_integrator import DEFAULT_STATE_NAMES, ReferenceIntegrator
+from .variable_gain_pd import VariableGainPdController
 
 __all__ = ["DEFAULT_STATE_NAMES", "CartesianImpedanceController", "DivergentForceField",
-           "GmrPolicySystem", "HalfPlaneForce", "ReferenceIntegrator",
-           "VariableImpedanceController", "ViscousDamping", "output_port_name"]
+           "DmpSystem", "GmrPolicySystem", "HalfPlaneForce", "ReferenceIntegrator",
+           "VariableGainPdController", "VariableImpedanceController", "ViscousDamping",
+           "output_port_name"]

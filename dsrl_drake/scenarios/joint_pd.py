@@ -1,0 +1,375 @@
+"""A DMP with gain schedules driving an arm through variable-gain joint PD (Buchli Sec. 4-5).
+
+Diagram (Buchli Eq. (18)-(22))::
+
+    DmpSystem --q_d, qd_d, K_P--> VariableGainPdController --actuation--> MultibodyPlant
+                                         ^ state [q, v]                      |
+                                         +-----------------------------------+
+    loggers (period dt): plant state, q_d, qd_d, applied (clipped) gains, actuation.
+
+Robots (``JointPdConfig.robot``):
+
+- ``"phantom"``: ``models/phantom_3dof.sdf``, the 3-DOF Phantom-Premium-1.5-shaped arm
+  (joints SR, SFE, EB; end effector = frame ``tip``), base welded at the world origin.
+- ``"iiwa"``: ``models/iiwa14_primitive.sdf`` (7 joints; end effector = frame
+  ``iiwa_flange``, no tool), ``iiwa_link_0`` welded at the world origin.
+
+The plant is discrete with ``time_step = dmp.dt`` (the 500 Hz servo rate of Buchli
+Sec. 5.1); the DMP updates at the same instants, so step i applies ``tau_i`` computed
+from the DMP outputs of step i and the plant state ``x_i`` (see
+:mod:`dsrl_drake.systems.dmp`). Gravity compensation ``T_ff = -tau_g(q)`` comes from a
+separate model plant of the same robot (the controller's model). Default damping
+multipliers ``xi_i = 2 sqrt(M_ii(q0))`` make each joint critically damped at the start
+pose for any gain (``xi sqrt(K) = 2 sqrt(K M_ii)``).
+
+Build once, reset per rollout (:meth:`JointPdDiagram.reset` restores the saved
+default Context, then sets theta and the start state). The end-effector positions
+are computed after the simulation from the logged ``q`` by forward kinematics on the
+plant (same numbers as a logged port, no per-step Python cost).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from dataclasses import field as dc_field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.tree import Frame, ModelInstanceIndex
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+
+from .._checks import as_float_array
+from ..dmp import Dmp
+from ..models import IIWA_JOINT_NAMES, models_dir
+from ..rollouts.base import check_thetas
+from ..systems.dmp import DmpSystem
+from ..systems.variable_gain_pd import VariableGainPdController
+from ..tasks import TrajectoryBatch
+
+__all__ = [
+    "ROBOTS",
+    "DrakeJointPdBackend",
+    "JointPdConfig",
+    "JointPdDiagram",
+    "RobotSpec",
+    "build_joint_pd_diagram",
+    "critical_xi",
+    "make_robot_plant",
+    "simulate_joint_pd",
+]
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Where a robot's model is and which frames matter."""
+
+    model: str
+    base: str
+    joints: tuple[str, ...]
+    ee_frame: str
+
+
+#: The robots of the joint-PD scenario.
+ROBOTS: dict[str, RobotSpec] = {
+    "phantom": RobotSpec("phantom_3dof.sdf", "base", ("SR", "SFE", "EB"), "tip"),
+    "iiwa": RobotSpec("iiwa14_primitive.sdf", "iiwa_link_0", IIWA_JOINT_NAMES, "iiwa_flange"),
+}
+
+
+@dataclass
+class JointPdConfig:
+    """Scenario options (the DMP brings ``dt``, the horizon and the gain bounds).
+
+    Attributes
+    ----------
+    robot
+        ``"phantom"`` or ``"iiwa"``.
+    xi
+        Damping multipliers (number or one per joint); None: ``2 sqrt(M_ii(q0))``
+        (critical damping of each joint at the start pose).
+    gravity_compensation
+        ``T_ff = -tau_g(q)`` on (Buchli Eq. (20)).
+    ee_offset
+        End-effector point in the end-effector frame (m).
+    model_path
+        Alternative model file (same joint and frame names).
+    """
+
+    robot: Literal["phantom", "iiwa"] = "phantom"
+    xi: float | list[float] | None = None
+    gravity_compensation: bool = True
+    ee_offset: list[float] = dc_field(default_factory=lambda: [0.0, 0.0, 0.0])
+    model_path: str | None = None
+
+    def __post_init__(self):
+        if self.robot not in ROBOTS:
+            raise ValueError(f"robot must be one of {sorted(ROBOTS)}, got {self.robot!r}")
+        if len(self.ee_offset) != 3:
+            raise ValueError(f"ee_offset must have 3 entries, got {self.ee_offset}")
+
+    @property
+    def spec(self) -> RobotSpec:
+        return ROBOTS[self.robot]
+
+
+def _add_robot(plant: MultibodyPlant, cfg: JointPdConfig) -> ModelInstanceIndex:
+    spec = cfg.spec
+    path = Path(cfg.model_path) if cfg.model_path is not None else models_dir() / spec.model
+    if not path.is_file():
+        raise FileNotFoundError(f"robot model not found: {path}")
+    (instance,) = Parser(plant).AddModels(str(path))
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(spec.base, instance))
+    return instance
+
+
+def _check_joints(plant: MultibodyPlant, cfg: JointPdConfig) -> None:
+    spec = cfg.spec
+    n = len(spec.joints)
+    if plant.num_positions() != n or plant.num_velocities() != n:
+        raise ValueError(f"{cfg.robot}: expected {n} positions/velocities, got "
+                         f"{plant.num_positions()}/{plant.num_velocities()}")
+    for i, name in enumerate(spec.joints):
+        j = plant.GetJointByName(name)
+        if j.position_start() != i or j.velocity_start() != i:
+            raise ValueError(f"{cfg.robot}: joint {name!r} must be coordinate {i}")
+
+
+def make_robot_plant(cfg: JointPdConfig | str = "phantom", time_step: float = 0.0
+                     ) -> MultibodyPlant:
+    """A finalized stand-alone plant of the robot (model evaluation: FK, M, gravity)."""
+    cfg = JointPdConfig(robot=cfg) if isinstance(cfg, str) else cfg
+    plant = MultibodyPlant(time_step)
+    _add_robot(plant, cfg)
+    plant.Finalize()
+    _check_joints(plant, cfg)
+    return plant
+
+
+def critical_xi(plant: MultibodyPlant, q) -> np.ndarray:
+    """``xi_i = 2 sqrt(M_ii(q))``: critical damping of each joint alone at ``q``."""
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositions(ctx, as_float_array("q", q, ndim=1, shape=(plant.num_positions(),)))
+    return 2.0 * np.sqrt(np.diag(plant.CalcMassMatrix(ctx)))
+
+
+@dataclass
+class JointPdDiagram:
+    """A built joint-PD diagram and what a rollout needs to reuse it."""
+
+    diagram: Diagram
+    plant: MultibodyPlant
+    model_plant: MultibodyPlant
+    instance: ModelInstanceIndex
+    dmp_system: DmpSystem
+    controller: VariableGainPdController
+    loggers: dict[str, VectorLogSink]
+    simulator: Simulator
+    context: Context
+    default_context: Context
+    dmp: Dmp
+    cfg: JointPdConfig
+    ee_frame: Frame
+    xi: np.ndarray
+    _sub: dict[str, Context] = dc_field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._sub = {"dmp": self.dmp_system.GetMyMutableContextFromRoot(self.context),
+                     "plant": self.plant.GetMyMutableContextFromRoot(self.context),
+                     "controller": self.controller.GetMyMutableContextFromRoot(self.context)}
+        self._log_contexts = {k: lg.GetMyMutableContextFromRoot(self.context)
+                              for k, lg in self.loggers.items()}
+        self._fk_context = self.plant.CreateDefaultContext()
+        self._ee_offset = np.asarray(self.cfg.ee_offset, dtype=float).reshape(3, 1)
+
+    @property
+    def n_dofs(self) -> int:
+        return self.dmp.n_dofs
+
+    @property
+    def plant_context(self) -> Context:
+        return self._sub["plant"]
+
+    @property
+    def controller_context(self) -> Context:
+        return self._sub["controller"]
+
+    def reset(self, theta: Sequence[float] | None = None, q0: Sequence[float] | None = None,
+              v0: Sequence[float] | None = None) -> None:
+        """Restore the default Context, then set theta and the start (default: the
+        DMP's ``q0`` at rest, the DMP and the plant alike). Logs are cleared."""
+        n = self.n_dofs
+        q0 = self.dmp.q0 if q0 is None else as_float_array("q0", q0, ndim=1, shape=(n,))
+        v0 = np.zeros(n) if v0 is None else as_float_array("v0", v0, ndim=1, shape=(n,))
+        self.context.SetTimeStateAndParametersFrom(self.default_context)
+        if theta is not None:
+            self.dmp_system.set_theta(self._sub["dmp"], theta)
+        self.dmp_system.set_initial_state(self._sub["dmp"], q0)
+        self.plant.SetPositionsAndVelocities(self._sub["plant"], self.instance,
+                                             np.concatenate([q0, v0]))
+        for k, logger in self.loggers.items():
+            logger.GetMutableLog(self._log_contexts[k]).Clear()
+
+    def ee_positions(self, q) -> np.ndarray:
+        """End-effector positions ``(..., 3)`` in world for joint positions ``(..., n)``."""
+        q = np.asarray(q, dtype=float)
+        flat = q.reshape(-1, self.n_dofs)
+        out = np.empty((flat.shape[0], 3))
+        ctx, plant, world = self._fk_context, self.plant, self.plant.world_frame()
+        for i, qi in enumerate(flat):
+            plant.SetPositions(ctx, qi)
+            out[i] = plant.CalcPointsPositions(ctx, self.ee_frame, self._ee_offset, world)[:, 0]
+        return out.reshape(q.shape[:-1] + (3,))
+
+
+def build_joint_pd_diagram(dmp: Dmp, cfg: JointPdConfig | None = None, *,
+                           meshcat: Any = None) -> JointPdDiagram:
+    """Build DMP + variable-gain PD + arm, once.
+
+    Parameters
+    ----------
+    dmp : Dmp
+        ``n_dofs`` must match the robot; its ``dt`` is the plant's time step, its
+        ``k_min``/``k_max`` the controller's default gain bounds.
+    cfg : JointPdConfig, optional
+    meshcat : pydrake.geometry.Meshcat, optional
+        Adds default visualization (slower).
+    """
+    cfg = JointPdConfig() if cfg is None else cfg
+    if not isinstance(cfg, JointPdConfig):
+        raise TypeError(f"cfg must be a JointPdConfig, got {type(cfg).__name__}")
+    if not isinstance(dmp, Dmp):
+        raise TypeError(f"dmp must be a Dmp, got {type(dmp).__name__}")
+    spec = cfg.spec
+    n = len(spec.joints)
+    if dmp.n_dofs != n:
+        raise ValueError(f"robot {cfg.robot!r} has {n} joints, the DMP {dmp.n_dofs} DOFs")
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=dmp.dt), builder)
+    instance = _add_robot(plant, cfg)
+    plant.Finalize()
+    _check_joints(plant, cfg)
+    if not np.array_equal(plant.MakeActuationMatrix(), np.eye(n)):
+        raise ValueError(f"{cfg.robot}: actuators must drive the joints in order")
+    model_plant = make_robot_plant(cfg)
+    xi = critical_xi(model_plant, dmp.q0) if cfg.xi is None else np.broadcast_to(
+        np.asarray(cfg.xi, dtype=float), (n,)).copy()
+    dmp_system = builder.AddNamedSystem("dmp", DmpSystem(dmp))
+    controller = builder.AddNamedSystem("controller", VariableGainPdController(
+        model_plant, xi=xi, k_min=dmp.k_min, k_max=dmp.k_max,
+        gravity_compensation=cfg.gravity_compensation))
+    state = plant.get_state_output_port(instance)
+    builder.Connect(dmp_system.get_q_d_output_port(), controller.get_q_d_input_port())
+    builder.Connect(dmp_system.get_qd_d_output_port(), controller.get_qd_d_input_port())
+    builder.Connect(dmp_system.get_gains_output_port(), controller.get_gains_input_port())
+    builder.Connect(state, controller.get_state_input_port())
+    builder.Connect(controller.get_actuation_output_port(),
+                    plant.get_actuation_input_port(instance))
+    dt = dmp.dt
+    loggers = {
+        "state": LogVectorOutput(state, builder, dt),
+        "q_d": LogVectorOutput(dmp_system.get_q_d_output_port(), builder, dt),
+        "qd_d": LogVectorOutput(dmp_system.get_qd_d_output_port(), builder, dt),
+        "gains": LogVectorOutput(controller.get_applied_gains_output_port(), builder, dt),
+        "actuation": LogVectorOutput(controller.get_actuation_output_port(), builder, dt),
+    }
+    for name, logger in loggers.items():
+        logger.set_name(f"{name}_logger")
+    if meshcat is not None:
+        from pydrake.visualization import AddDefaultVisualization
+
+        AddDefaultVisualization(builder, meshcat)
+    diagram = builder.Build()
+    diagram.set_name(f"joint_pd_{cfg.robot}")
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), instance, dmp.q0)
+    return JointPdDiagram(
+        diagram=diagram, plant=plant, model_plant=model_plant, instance=instance,
+        dmp_system=dmp_system, controller=controller, loggers=loggers, simulator=simulator,
+        context=context, default_context=context.Clone(), dmp=dmp, cfg=cfg,
+        ee_frame=plant.GetFrameByName(spec.ee_frame, instance), xi=xi)
+
+
+def simulate_joint_pd(handle: JointPdDiagram, theta: Sequence[float] | None = None, *,
+                      q0: Sequence[float] | None = None) -> dict[str, np.ndarray]:
+    """One rollout on a built diagram (reset, set theta, simulate ``dmp.duration``).
+
+    Returns
+    -------
+    dict
+        ``"q", "qd" (T+1, n)`` measured, ``"q_d", "qd_d" (T+1, n)`` the DMP reference,
+        ``"gains" (T, n)`` applied (clipped) gains of steps 0..T-1, ``"tau" (T, n)``
+        actuation of steps 0..T-1, ``"ee" (T+1, 3)`` end-effector positions (m).
+    """
+    if not isinstance(handle, JointPdDiagram):
+        raise TypeError(f"handle must be a JointPdDiagram, got {type(handle).__name__}")
+    T, n = handle.dmp.n_steps, handle.n_dofs
+    handle.reset(theta, q0)
+    sim = handle.simulator
+    sim.Initialize()
+    sim.AdvanceTo(T * handle.dmp.dt)
+    data = {k: lg.GetLog(handle._log_contexts[k]).data() for k, lg in handle.loggers.items()}
+    if data["state"].shape[1] != T + 1:  # pragma: no cover - guards Drake's event timing
+        raise RuntimeError(f"expected {T + 1} logged samples, got {data['state'].shape[1]}")
+    state = data["state"].T
+    q = state[:, :n].copy()
+    return {"q": q, "qd": state[:, n:].copy(), "q_d": data["q_d"].T.copy(),
+            "qd_d": data["qd_d"].T.copy(), "gains": data["gains"].T[:T].copy(),
+            "tau": data["actuation"].T[:T].copy(), "ee": handle.ee_positions(q)}
+
+
+class DrakeJointPdBackend:
+    """Rollouts on the Drake joint-PD diagram (built once, reset per rollout).
+
+    ``run(thetas (N, P), seeds=None)`` returns a :class:`TrajectoryBatch` with ``x (N, 1,
+    T+1, n)`` the measured joint positions, ``velocities`` measured, ``stiffness (N, 1, T,
+    n)`` the applied gains, ``policy_states (N, 1, T, 1)`` the DMP phases (the learner's
+    states) and ``extras = {"ee", "q_d", "qd_d", "tau"}``. A rollout whose theta is
+    non-finite or whose simulation fails is ``failed`` and NaN-filled. Deterministic
+    (``seeds`` are ignored).
+    """
+
+    def __init__(self, dmp: Dmp, cfg: JointPdConfig | None = None, *, meshcat: Any = None):
+        self.handle = build_joint_pd_diagram(dmp, cfg, meshcat=meshcat)
+        self.dmp = dmp
+        self.cfg = self.handle.cfg
+        self.n_params = dmp.n_params
+        self.dt = dmp.dt
+        self.n_steps = dmp.n_steps
+
+    def run(self, thetas, seeds=None) -> TrajectoryBatch:
+        thetas = check_thetas(thetas, self.n_params)
+        N, T, n = thetas.shape[0], self.n_steps, self.dmp.n_dofs
+        keys = {"q": (T + 1, n), "qd": (T + 1, n), "q_d": (T + 1, n), "qd_d": (T + 1, n),
+                "gains": (T, n), "tau": (T, n), "ee": (T + 1, 3)}
+        out = {k: np.full((N, 1) + s, np.nan) for k, s in keys.items()}
+        failed = np.zeros(N, dtype=bool)
+        for r in range(N):
+            if not np.all(np.isfinite(thetas[r])):
+                failed[r] = True
+                continue
+            try:
+                res = simulate_joint_pd(self.handle, thetas[r])
+            except (ValueError, RuntimeError):
+                failed[r] = True
+                continue
+            if not all(np.all(np.isfinite(v)) for v in res.values()):
+                failed[r] = True
+                continue
+            for k in keys:
+                out[k][r, 0] = res[k]
+        states = np.broadcast_to(self.dmp.learner_states(), (N, 1, T, 1)).copy()
+        return TrajectoryBatch(x=out["q"], dt=self.dt, policy_states=states,
+                               stiffness=out["gains"], velocities=out["qd"],
+                               extras={"ee": out["ee"], "q_d": out["q_d"],
+                                       "qd_d": out["qd_d"], "tau": out["tau"]},
+                               failed=failed)
+
+    def close(self) -> None:
+        pass
