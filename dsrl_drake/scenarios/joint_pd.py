@@ -22,6 +22,14 @@ separate model plant of the same robot (the controller's model). Default damping
 multipliers ``xi_i = 2 sqrt(M_ii(q0))`` make each joint critically damped at the start
 pose for any gain (``xi sqrt(K) = 2 sqrt(K M_ii)``).
 
+Environment (optional, :class:`JointPdEnvironment`): extra models (e.g. a light
+switch, a door) are added to the same plant before ``Finalize`` and extra systems
+(e.g. a detent or friction torque driving the plant's applied-generalized-force port)
+after it; every output port the environment names is logged at ``dt`` and returned
+under its name (``simulate_joint_pd``'s dict, the backend's ``extras``). The robot's
+state and actuation use its own model instance, so the plant may hold more bodies and
+joints than the robot.
+
 Build once, reset per rollout (:meth:`JointPdDiagram.reset` restores the saved
 default Context, then sets theta and the start state). The end-effector positions
 are computed after the simulation from the logged ``q`` by forward kinematics on the
@@ -57,6 +65,7 @@ __all__ = [
     "DrakeJointPdBackend",
     "JointPdConfig",
     "JointPdDiagram",
+    "JointPdEnvironment",
     "RobotSpec",
     "build_joint_pd_diagram",
     "critical_xi",
@@ -82,6 +91,27 @@ ROBOTS: dict[str, RobotSpec] = {
 }
 
 
+class JointPdEnvironment:
+    """Hooks for what the plant holds besides the robot (no-ops by default).
+
+    ``add_models(plant)`` runs before ``plant.Finalize()`` (parse/weld further models);
+    ``add_systems(builder, plant)`` after it, returning ``{name: OutputPort}`` to log
+    (each logged at ``dt``, ``T + 1`` samples, returned as ``(T + 1, size)``). The
+    default Context is saved after :meth:`set_default_state` (called on the built
+    diagram's root Context), so every rollout starts from the same environment state.
+    """
+
+    def add_models(self, plant: MultibodyPlant) -> None:
+        pass
+
+    def add_systems(self, builder: DiagramBuilder, plant: MultibodyPlant) -> dict:
+        return {}
+
+    def set_default_state(self, diagram: Diagram, plant: MultibodyPlant,
+                          root_context: Context) -> None:
+        pass
+
+
 @dataclass
 class JointPdConfig:
     """Scenario options (the DMP brings ``dt``, the horizon and the gain bounds).
@@ -99,6 +129,11 @@ class JointPdConfig:
         End-effector point in the end-effector frame (m).
     model_path
         Alternative model file (same joint and frame names).
+    discrete_contact_approximation
+        ``MultibodyPlantConfig.discrete_contact_approximation`` ("" = Drake's default;
+        matters only with contact, e.g. ``"sap"`` for a switch or a door).
+    contact_model
+        ``MultibodyPlantConfig.contact_model``.
     """
 
     robot: Literal["phantom", "iiwa"] = "phantom"
@@ -106,6 +141,8 @@ class JointPdConfig:
     gravity_compensation: bool = True
     ee_offset: list[float] = dc_field(default_factory=lambda: [0.0, 0.0, 0.0])
     model_path: str | None = None
+    discrete_contact_approximation: str = ""
+    contact_model: str = "hydroelastic_with_fallback"
 
     def __post_init__(self):
         if self.robot not in ROBOTS:
@@ -128,16 +165,35 @@ def _add_robot(plant: MultibodyPlant, cfg: JointPdConfig) -> ModelInstanceIndex:
     return instance
 
 
-def _check_joints(plant: MultibodyPlant, cfg: JointPdConfig) -> None:
+def _check_joints(plant: MultibodyPlant, cfg: JointPdConfig,
+                  instance: ModelInstanceIndex | None = None) -> None:
     spec = cfg.spec
     n = len(spec.joints)
-    if plant.num_positions() != n or plant.num_velocities() != n:
-        raise ValueError(f"{cfg.robot}: expected {n} positions/velocities, got "
-                         f"{plant.num_positions()}/{plant.num_velocities()}")
+    if instance is None:
+        instance = plant.GetModelInstanceByName(plant.GetModelInstanceName(
+            plant.GetBodyByName(spec.base).model_instance()))
+    nq, nv = plant.num_positions(instance), plant.num_velocities(instance)
+    if nq != n or nv != n:
+        raise ValueError(f"{cfg.robot}: expected {n} positions/velocities, got {nq}/{nv}")
+    # the instance's coordinates, in the instance's order, must be the joints in order
+    q_idx = plant.GetPositionsFromArray(instance, np.arange(plant.num_positions(), dtype=float))
+    v_idx = plant.GetVelocitiesFromArray(instance,
+                                         np.arange(plant.num_velocities(), dtype=float))
     for i, name in enumerate(spec.joints):
-        j = plant.GetJointByName(name)
-        if j.position_start() != i or j.velocity_start() != i:
+        j = plant.GetJointByName(name, instance)
+        if j.position_start() != int(q_idx[i]) or j.velocity_start() != int(v_idx[i]):
             raise ValueError(f"{cfg.robot}: joint {name!r} must be coordinate {i}")
+
+
+def _robot_actuation_matrix(plant: MultibodyPlant, instance: ModelInstanceIndex
+                            ) -> np.ndarray:
+    """``B`` restricted to the robot's velocities (rows) and its actuation-port order."""
+    B = plant.MakeActuationMatrix()
+    v_idx = plant.GetVelocitiesFromArray(
+        instance, np.arange(plant.num_velocities(), dtype=float)).astype(int)
+    u_idx = [plant.get_joint_actuator(a).input_start()
+             for a in plant.GetJointActuatorIndices(instance)]
+    return B[np.ix_(v_idx, sorted(u_idx))]
 
 
 def make_robot_plant(cfg: JointPdConfig | str = "phantom", time_step: float = 0.0
@@ -145,9 +201,9 @@ def make_robot_plant(cfg: JointPdConfig | str = "phantom", time_step: float = 0.
     """A finalized stand-alone plant of the robot (model evaluation: FK, M, gravity)."""
     cfg = JointPdConfig(robot=cfg) if isinstance(cfg, str) else cfg
     plant = MultibodyPlant(time_step)
-    _add_robot(plant, cfg)
+    instance = _add_robot(plant, cfg)
     plant.Finalize()
-    _check_joints(plant, cfg)
+    _check_joints(plant, cfg, instance)
     return plant
 
 
@@ -176,6 +232,8 @@ class JointPdDiagram:
     cfg: JointPdConfig
     ee_frame: Frame
     xi: np.ndarray
+    environment: JointPdEnvironment | None = None
+    env_signals: tuple[str, ...] = ()
     _sub: dict[str, Context] = dc_field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -222,13 +280,14 @@ class JointPdDiagram:
         out = np.empty((flat.shape[0], 3))
         ctx, plant, world = self._fk_context, self.plant, self.plant.world_frame()
         for i, qi in enumerate(flat):
-            plant.SetPositions(ctx, qi)
+            plant.SetPositions(ctx, self.instance, qi)
             out[i] = plant.CalcPointsPositions(ctx, self.ee_frame, self._ee_offset, world)[:, 0]
         return out.reshape(q.shape[:-1] + (3,))
 
 
 def build_joint_pd_diagram(dmp: Dmp, cfg: JointPdConfig | None = None, *,
-                           meshcat: Any = None) -> JointPdDiagram:
+                           meshcat: Any = None,
+                           environment: JointPdEnvironment | None = None) -> JointPdDiagram:
     """Build DMP + variable-gain PD + arm, once.
 
     Parameters
@@ -239,6 +298,8 @@ def build_joint_pd_diagram(dmp: Dmp, cfg: JointPdConfig | None = None, *,
     cfg : JointPdConfig, optional
     meshcat : pydrake.geometry.Meshcat, optional
         Adds default visualization (slower).
+    environment : JointPdEnvironment, optional
+        Extra models and systems (and logged signals) besides the robot.
     """
     cfg = JointPdConfig() if cfg is None else cfg
     if not isinstance(cfg, JointPdConfig):
@@ -250,11 +311,17 @@ def build_joint_pd_diagram(dmp: Dmp, cfg: JointPdConfig | None = None, *,
     if dmp.n_dofs != n:
         raise ValueError(f"robot {cfg.robot!r} has {n} joints, the DMP {dmp.n_dofs} DOFs")
     builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=dmp.dt), builder)
+    pcfg = MultibodyPlantConfig(time_step=dmp.dt, contact_model=cfg.contact_model)
+    if cfg.discrete_contact_approximation:
+        pcfg.discrete_contact_approximation = cfg.discrete_contact_approximation
+    plant, _ = AddMultibodyPlant(pcfg, builder)
     instance = _add_robot(plant, cfg)
+    if environment is not None:
+        environment.add_models(plant)
     plant.Finalize()
-    _check_joints(plant, cfg)
-    if not np.array_equal(plant.MakeActuationMatrix(), np.eye(n)):
+    _check_joints(plant, cfg, instance)
+    if plant.num_actuated_dofs(instance) != n or not np.array_equal(
+            _robot_actuation_matrix(plant, instance), np.eye(n)):
         raise ValueError(f"{cfg.robot}: actuators must drive the joints in order")
     model_plant = make_robot_plant(cfg)
     xi = critical_xi(model_plant, dmp.q0) if cfg.xi is None else np.broadcast_to(
@@ -278,6 +345,11 @@ def build_joint_pd_diagram(dmp: Dmp, cfg: JointPdConfig | None = None, *,
         "gains": LogVectorOutput(controller.get_applied_gains_output_port(), builder, dt),
         "actuation": LogVectorOutput(controller.get_actuation_output_port(), builder, dt),
     }
+    env_ports = {} if environment is None else dict(environment.add_systems(builder, plant))
+    for name, port in env_ports.items():
+        if name in loggers:
+            raise ValueError(f"environment signal name {name!r} is taken")
+        loggers[name] = LogVectorOutput(port, builder, dt)
     for name, logger in loggers.items():
         logger.set_name(f"{name}_logger")
     if meshcat is not None:
@@ -289,11 +361,14 @@ def build_joint_pd_diagram(dmp: Dmp, cfg: JointPdConfig | None = None, *,
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     plant.SetPositions(plant.GetMyMutableContextFromRoot(context), instance, dmp.q0)
+    if environment is not None:
+        environment.set_default_state(diagram, plant, context)
     return JointPdDiagram(
         diagram=diagram, plant=plant, model_plant=model_plant, instance=instance,
         dmp_system=dmp_system, controller=controller, loggers=loggers, simulator=simulator,
         context=context, default_context=context.Clone(), dmp=dmp, cfg=cfg,
-        ee_frame=plant.GetFrameByName(spec.ee_frame, instance), xi=xi)
+        ee_frame=plant.GetFrameByName(spec.ee_frame, instance), xi=xi,
+        environment=environment, env_signals=tuple(env_ports))
 
 
 def simulate_joint_pd(handle: JointPdDiagram, theta: Sequence[float] | None = None, *,
@@ -319,9 +394,12 @@ def simulate_joint_pd(handle: JointPdDiagram, theta: Sequence[float] | None = No
         raise RuntimeError(f"expected {T + 1} logged samples, got {data['state'].shape[1]}")
     state = data["state"].T
     q = state[:, :n].copy()
-    return {"q": q, "qd": state[:, n:].copy(), "q_d": data["q_d"].T.copy(),
-            "qd_d": data["qd_d"].T.copy(), "gains": data["gains"].T[:T].copy(),
-            "tau": data["actuation"].T[:T].copy(), "ee": handle.ee_positions(q)}
+    out = {"q": q, "qd": state[:, n:].copy(), "q_d": data["q_d"].T.copy(),
+           "qd_d": data["qd_d"].T.copy(), "gains": data["gains"].T[:T].copy(),
+           "tau": data["actuation"].T[:T].copy(), "ee": handle.ee_positions(q)}
+    for k in handle.env_signals:
+        out[k] = data[k].T.copy()
+    return out
 
 
 class DrakeJointPdBackend:
@@ -335,8 +413,10 @@ class DrakeJointPdBackend:
     (``seeds`` are ignored).
     """
 
-    def __init__(self, dmp: Dmp, cfg: JointPdConfig | None = None, *, meshcat: Any = None):
-        self.handle = build_joint_pd_diagram(dmp, cfg, meshcat=meshcat)
+    def __init__(self, dmp: Dmp, cfg: JointPdConfig | None = None, *, meshcat: Any = None,
+                 environment: JointPdEnvironment | None = None):
+        self.handle = build_joint_pd_diagram(dmp, cfg, meshcat=meshcat,
+                                             environment=environment)
         self.dmp = dmp
         self.cfg = self.handle.cfg
         self.n_params = dmp.n_params
@@ -348,6 +428,9 @@ class DrakeJointPdBackend:
         N, T, n = thetas.shape[0], self.n_steps, self.dmp.n_dofs
         keys = {"q": (T + 1, n), "qd": (T + 1, n), "q_d": (T + 1, n), "qd_d": (T + 1, n),
                 "gains": (T, n), "tau": (T, n), "ee": (T + 1, 3)}
+        h = self.handle
+        for k in h.env_signals:
+            keys[k] = (T + 1, h.loggers[k].get_input_port().size())
         out = {k: np.full((N, 1) + s, np.nan) for k, s in keys.items()}
         failed = np.zeros(N, dtype=bool)
         for r in range(N):
@@ -368,7 +451,8 @@ class DrakeJointPdBackend:
         return TrajectoryBatch(x=out["q"], dt=self.dt, policy_states=states,
                                stiffness=out["gains"], velocities=out["qd"],
                                extras={"ee": out["ee"], "q_d": out["q_d"],
-                                       "qd_d": out["qd_d"], "tau": out["tau"]},
+                                       "qd_d": out["qd_d"], "tau": out["tau"],
+                                       **{k: out[k] for k in h.env_signals}},
                                failed=failed)
 
     def close(self) -> None:
