@@ -350,7 +350,7 @@ TERM_TYPES = {
 
 
 # core modules that register scenario-specific cost terms when imported
-_TERM_PLUGINS = ("dsrl_drake.dmp", "dsrl_drake.switch_door")
+_TERM_PLUGINS = ("dsrl_drake.dmp", "dsrl_drake.switch_door", "dsrl_drake.digging")
 
 
 def _load_plugins() -> None:
