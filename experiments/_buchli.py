@@ -109,10 +109,13 @@ class Result:
         return dmp.gains(self.thetas[:, :, None, :], dmp.phases[:-1])
 
 
-def run(cfg: ExperimentConfig, n_runs: int, seed: int, n_updates: int | None = None,
-        progress=None) -> Result:
-    U = cfg.n_updates if n_updates is None else int(n_updates)
-    problem = build(cfg)
+
+def train_runs(problem, n_runs: int, seed: int, n_updates: int, progress=None):
+    """Train ``n_runs`` seeded learners in lockstep, keeping every update's theta.
+
+    Returns ``(seeds, histories, thetas (R, U+1, P), t0)``; ``t0`` is the start time
+    (``time.perf_counter()``) for the wall-time report.
+    """
     seeds = [seed + i for i in range(n_runs)]
     learners = [problem.make_learner(s) for s in seeds]
     thetas = [[lr.theta] for lr in learners]
@@ -122,10 +125,16 @@ def run(cfg: ExperimentConfig, n_runs: int, seed: int, n_updates: int | None = N
         for lst, lr in zip(thetas, learners):
             lst.append(lr.theta)
         if progress is not None:
-            progress(u + 1, U)
+            progress(u + 1, n_updates)
 
-    histories = train(problem, learners, U, on_update=on_update)
-    th = np.array(thetas)                                         # (R, U+1, P)
+    histories = train(problem, learners, n_updates, on_update=on_update)
+    return seeds, histories, np.array(thetas), t0
+
+def run(cfg: ExperimentConfig, n_runs: int, seed: int, n_updates: int | None = None,
+        progress=None) -> Result:
+    U = cfg.n_updates if n_updates is None else int(n_updates)
+    problem = build(cfg)
+    seeds, histories, th, t0 = train_runs(problem, n_runs, seed, U, progress)  # th (R, U+1, P)
     snaps = sorted({min(max(int(s), 0), U) for s in cfg.snapshots} | {U})
     tb_all = problem.backend.run(th[:, snaps].reshape(-1, th.shape[-1]))
     costs = problem.task.cost(tb_all).totals()

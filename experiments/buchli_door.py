@@ -19,13 +19,13 @@ import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
-from _buchli import _stats, _take  # noqa: E402
+from _buchli import _stats, _take, train_runs  # noqa: E402
 from _cli import CONFIGS, Progress, parser  # noqa: E402
 
 from dsrl_drake.config import from_dict, load_yaml, to_dict  # noqa: E402
 from dsrl_drake.dmp import Dmp, DmpProblem  # noqa: E402
 from dsrl_drake.protocols import write_json  # noqa: E402
-from dsrl_drake.runs import _jsonable, train  # noqa: E402
+from dsrl_drake.runs import _jsonable  # noqa: E402
 from dsrl_drake.scenarios.joint_pd import DrakeJointPdBackend, JointPdConfig  # noqa: E402
 from dsrl_drake.switch_door import DoorConfig, DoorEnvironment, DoorOpeningCost  # noqa: E402
 from dsrl_drake.tasks import Task  # noqa: E402
@@ -92,19 +92,7 @@ def run(cfg: DoorExperimentConfig, n_runs: int, seed: int, n_updates: int | None
         progress=None) -> dict:
     U = cfg.n_updates if n_updates is None else int(n_updates)
     problem = build(cfg)
-    seeds = [seed + i for i in range(n_runs)]
-    learners = [problem.make_learner(s) for s in seeds]
-    thetas = [[lr.theta] for lr in learners]
-    t0 = time.perf_counter()
-
-    def on_update(u, records):
-        for lst, lr in zip(thetas, learners):
-            lst.append(lr.theta)
-        if progress is not None:
-            progress(u + 1, U)
-
-    histories = train(problem, learners, U, on_update=on_update)
-    th = np.array(thetas)                                         # (R, U+1, P)
+    seeds, histories, th, t0 = train_runs(problem, n_runs, seed, U, progress)  # th (R, U+1, P)
     R = len(seeds)
     # noiseless costs of every update's theta: from the history (the learner's own
     # noiseless rollout of the theta before update u), plus a final evaluation
