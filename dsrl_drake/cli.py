@@ -109,6 +109,25 @@ def cmd_demo(args) -> int:
     from .demo_stiffness import demo_divergent_field
 
     written += demo_divergent_field(out, seed=args.seed)
+    if not args.no_digging:
+        import time
+
+        from tqdm import tqdm
+
+        from .demo_digging import DEMO_ROLLOUTS, DEMO_UPDATES, demo_digging
+
+        t0 = time.perf_counter()
+        # the bar shows from the start: an update of the shipped scene takes about a minute
+        with tqdm(total=DEMO_UPDATES, desc="digging updates", unit="upd") as bar:
+            def progress(done, total, record):
+                bar.update(1)
+                cost = record.get("total/noiseless")
+                bar.set_postfix(cost=f"{cost:.4g}" if cost is not None else "nan")
+
+            written += demo_digging(out, seed=args.seed, n_updates=DEMO_UPDATES,
+                                    n_rollouts=DEMO_ROLLOUTS, workers=args.workers,
+                                    progress=progress, log=bar.write)
+        print(f"digging step: {time.perf_counter() - t0:.0f} s")
     print("dsrl demo wrote:")
     for w in written:
         print(f"  {w}")
@@ -140,9 +159,18 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--resume", default=None, metavar="RUN_DIR", help="resume a run")
     learn.set_defaults(func=cmd_learn)
 
-    d = sub.add_parser("demo", help="fit and plot the N and P shapes (what `make demo` runs)")
+    d = sub.add_parser(
+        "demo", help="the shipped examples in miniature (what `make demo` runs)",
+        description="Fit and plot the N and P shapes, refine the N shape through via-points, "
+                    "a short divergent-field run, and (unless --no-digging) 2 updates x 4 "
+                    "rollouts of the iiwa digging task with the HTML replay of its final "
+                    "rollout (a few minutes on 2 cores).")
     d.add_argument("--out", default="runs/demo")
     d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--no-digging", action="store_true",
+                   help="skip the digging step (the rest takes seconds)")
+    d.add_argument("--workers", type=int, default=2,
+                   help="worker processes of the digging step (default 2)")
     d.set_defaults(func=cmd_demo)
 
     from . import cli_viz

@@ -295,12 +295,12 @@ class ScoopParams:
         Height of the tool point above the slice-in's bottom where the slice starts (m).
     """
 
-    entry_x: float = 0.60
-    depth: float = 0.06
-    angle: float = -0.70
-    drag_depth: float = 0.035
-    drag: float = 0.12
-    drag_angle: float = -0.20
+    entry_x: float = 0.56
+    depth: float = 0.065
+    angle: float = -0.80
+    drag_depth: float = 0.025
+    drag: float = 0.18
+    drag_angle: float = -0.15
     speed: float = 0.06
     scoop_angle: float = 0.45
     approach: float = 0.09

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import load_yaml
-from .runs import Problem, _jsonable, build_problem, evaluate, load_config, train
+from .runs import Problem, build_problem, evaluate, jsonable, load_config, train
 
 
 @dataclass
@@ -52,7 +52,7 @@ class ProtocolResult:
                 "final_mean": None if fin is None else float(np.mean(fin)),
                 "final_std": None if fin is None else float(np.std(fin)),
             }
-        return _jsonable(out)
+        return jsonable(out)
 
 
 def run_protocol(config: dict | str | Path, n_runs: int, *, n_updates: int | None = None,
@@ -108,6 +108,6 @@ def write_json(path: str | Path, data: dict) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_jsonable(data), indent=1))
+    tmp.write_text(json.dumps(jsonable(data), indent=1))
     tmp.replace(path)
     return path

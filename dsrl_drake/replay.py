@@ -42,13 +42,15 @@ A dispatch table on ``config.yaml``'s ``scenario.type`` (:func:`register_replaye
     goal, via points and obstacle walls, in the same 2-D view (no Diagram is built;
     the animation is written with ``Meshcat.SetTransform(..., time_in_recording)``).
 ``digging``
-    The iiwa digging scenario (:mod:`dsrl_drake.scenarios.digging`), provisional
-    until its run config exists: ``scenario.digging`` holds the
-    :class:`~dsrl_drake.scenarios.digging.DiggingConfig` (a mapping or a YAML path;
-    default the scenario's ``DEFAULT_CONFIG_PATH``), ``scenario.bed`` (default 0) the
-    index into its ``beds``; the policy is ``policy_initial.npz``; drawn in 3-D. The
-    digging author may replace it with ``register_replayer("digging", fn,
-    replace=True)``.
+    The iiwa digging scenario (:mod:`dsrl_drake.scenarios.digging`, Rey Sec. 6): the
+    run's policy (``runs.build_policy(cfg.policy, run_dir)``) with the theta of the
+    update, on bed ``bed`` (default 0; index into the ``beds`` of the run's scene,
+    ``runs.digging_config``), simulated once in the digging Diagram with a
+    ``MeshcatVisualizer``; drawn in 3-D (iiwa, shovel, box, pebbles) with the
+    reference path (blue) and the measured tool path (red). Writes a JSON file next
+    to the HTML with the rollout's cost components and payload. With ``bed_mode:
+    seed`` the learning's own nominal rollout of an update ran on the bed its seed
+    selected: the replay on another bed is the same policy on other gravel.
 """
 
 from __future__ import annotations
@@ -260,6 +262,9 @@ class ReplayRequest:
         Frames per second of the animation.
     situation : int
         Which start / situation of the run to show (scenario-specific meaning).
+    bed : int or None
+        Digging runs: index into the scene's ``beds`` (None: bed 0). Replayers of
+        scenarios without beds reject a bed.
     """
 
     run_dir: Path
@@ -269,6 +274,7 @@ class ReplayRequest:
     out: Path
     fps: float = 32.0
     situation: int = 0
+    bed: int | None = None
 
 
 Replayer = Callable[[ReplayRequest], Path]
@@ -294,7 +300,7 @@ def replayers() -> dict[str, Replayer]:
 
 def replay_run(run_dir: str | os.PathLike, update: int | None = None,
                out: str | os.PathLike | None = None, *, recompute: bool = False,
-               situation: int = 0, fps: float = 32.0) -> Path:
+               situation: int = 0, fps: float = 32.0, bed: int | None = None) -> Path:
     """Write an HTML animation of the nominal rollout of one update of a run.
 
     Parameters
@@ -311,6 +317,8 @@ def replay_run(run_dir: str | os.PathLike, update: int | None = None,
         Start / situation index (point mass: into the run's starts x situations).
     fps : float
         Animation frames per second.
+    bed : int, optional
+        Digging runs: the bed (index into the scene's ``beds``; default 0).
 
     Returns
     -------
@@ -334,8 +342,16 @@ def replay_run(run_dir: str | os.PathLike, update: int | None = None,
     path = Path(out) if out is not None else run_dir / f"replay_update_{u}.html"
     req = ReplayRequest(run_dir=run_dir, config=raw, theta=theta, update=u, out=path,
                         fps=check_positive("fps", fps),
-                        situation=check_int("situation", situation, minimum=0))
+                        situation=check_int("situation", situation, minimum=0),
+                        bed=None if bed is None else check_int("bed", bed, minimum=0))
     return fn(req)
+
+
+def _no_bed(req: ReplayRequest) -> None:
+    if req.bed is not None:
+        kind = (req.config.get("scenario") or {}).get("type", "reference")
+        raise ValueError(f"bed applies to digging runs only; {req.run_dir} is a "
+                         f"{kind!r} run (choose its start with situation= / --situation)")
 
 
 # ================================================================= 2-D helpers
@@ -398,6 +414,7 @@ def _replay_point_mass(req: ReplayRequest) -> Path:
     from .scenarios.point_mass import build_point_mass_diagram, simulate_point_mass
     from .viz import add_polyline, fit_bounds, record_html, record_marker, set_plane_view
 
+    _no_bed(req)
     cfg, problem = _problem(req)
     try:
         inner = problem.backend.inner
@@ -449,6 +466,7 @@ def _replay_point_mass(req: ReplayRequest) -> Path:
 def _replay_reference(req: ReplayRequest) -> Path:
     from .viz import add_polyline, fit_bounds, record_html, record_marker, set_plane_view
 
+    _no_bed(req)
     cfg, problem = _problem(req)
     try:
         tb = problem.backend.run(req.theta[None])
@@ -489,34 +507,132 @@ def _replay_reference(req: ReplayRequest) -> Path:
 
 
 # ===================================================================== digging
-def _replay_digging(req: ReplayRequest) -> Path:  # pragma: no cover - needs the digging data
-    """Provisional: ``scenario.digging`` (DiggingConfig mapping or YAML path, default the
-    scenario's shipped config), ``scenario.bed`` (index into its beds, default 0)."""
-    from .policy import GmrPolicy
-    from .scenarios.digging import (
-        DEFAULT_CONFIG_PATH,
-        build_digging_diagram,
-        load_beds,
-        load_digging_config,
-    )
-    from .viz import record_html, set_perspective_view
+def _digging_bed(dcfg, bed: int | None):
+    """(index, resolved path, Bed) of bed ``bed`` (default 0) of a DiggingConfig."""
+    from .scenarios.digging import Bed
 
-    sc = req.config.get("scenario") or {}
-    spec = sc.get("digging", str(DEFAULT_CONFIG_PATH))
-    if isinstance(spec, str) and not Path(spec).is_absolute() \
-            and (req.run_dir / spec).is_file():
-        spec = str(req.run_dir / spec)
-    dcfg = load_digging_config(spec)
     if not dcfg.beds:
-        raise ConfigError("scenario.digging.beds: a digging replay needs at least one bed")
-    bed_index = check_int("scenario.bed", sc.get("bed", 0), minimum=0)
-    if bed_index >= len(dcfg.beds):
-        raise ValueError(f"scenario.bed must be < {len(dcfg.beds)}, got {bed_index}")
-    bed = load_beds([dcfg.beds[bed_index]], dcfg)[0]
-    policy = GmrPolicy.load(req.run_dir / "policy_initial.npz")
-    return record_html(lambda mc: build_digging_diagram(policy, dcfg, meshcat=mc),
-                       lambda h: h.simulate(bed, req.theta), req.out, fps=req.fps,
+        raise ConfigError("scenario.digging.beds: the run's digging scene lists no bed (a "
+                          "replay needs at least one settled bed)")
+    b = 0 if bed is None else check_int("bed", bed, minimum=0)
+    if b >= len(dcfg.beds):
+        raise ValueError(f"bed must be in 0..{len(dcfg.beds) - 1} (the run's scene has "
+                         f"{len(dcfg.beds)} beds), got {bed}")
+    path = dcfg.resolve(str(dcfg.beds[b]))
+    return b, path, Bed.load(path)
+
+
+def _replay_digging(req: ReplayRequest) -> Path:
+    """The nominal rollout of a ``scenario.type: digging`` run on one bed, in 3-D.
+
+    The policy is the run's (``runs.build_policy(cfg.policy, run_dir)``), the scene
+    ``runs.digging_config(cfg, run_dir)``, the bed ``req.bed`` (default 0) of its
+    ``beds``. The recording shows the iiwa, the shovel, the box and the pebbles
+    (``MeshcatVisualizer``), plus the reference path (blue) and the measured tool path
+    (red), x1-x2 projected onto the box's front face, with markers moving along them.
+    Next to the HTML, a JSON file (same name, ``.json``) holds the rollout's Eq. (35)
+    cost components, payload, mean stiffness, bed and wall time.
+    """
+    from .runs import build_policy, digging_config, jsonable, load_config
+    from .scenarios.digging import DiggingBackend
+    from .tasks import Task
+    from .viz import (
+        add_polyline,
+        record_html,
+        record_marker,
+        set_perspective_view,
+        write_text_atomic,
+    )
+
+    if req.situation != 0:
+        raise ValueError(f"situation must be 0 for a digging run (it has one situation per "
+                         f"bed; choose the bed with bed= / --bed), got {req.situation}")
+    cfg = load_config(req.config)
+    policy, _ = build_policy(cfg.policy, req.run_dir)
+    if policy.n_params != req.theta.size:
+        raise ValueError(f"theta has {req.theta.size} parameters, the run's policy "
+                         f"{policy.n_params}: config.yaml no longer builds the run's policy")
+    dcfg = digging_config(cfg, req.run_dir)
+    b, bed_path, bed = _digging_bed(dcfg, req.bed)
+    bed.check(dcfg)
+    out: dict[str, Any] = {}
+
+    def build(mc):
+        return DiggingBackend(policy, dcfg, [bed], bed_mode="seed", meshcat=mc)
+
+    def simulate(backend):
+        tb = backend.run(req.theta[None], beds=np.array([0]))
+        out.update(batch=tb, backend=backend)
+        return tb
+
+    def decorate(meshcat, tb, fps):
+        goal = out["backend"].handle.goal
+        xi = tb.x[0, 0] + goal  # world [x1, x2, phi]
+        ref = tb.extras["xi_ref"][0, 0] + goal
+        ok = np.all(np.isfinite(xi), axis=1) & np.all(np.isfinite(ref), axis=1)
+        if not np.any(ok):
+            return
+        t = np.arange(xi.shape[0])[ok] * tb.dt
+        y = _DIG_PATH_Y
+        add_polyline(meshcat, "/replay/reference_path", ref[ok, :2], rgba=_REF, width=3.0,
+                     z=y, plane="xz")
+        add_polyline(meshcat, "/replay/tool_path", xi[ok, :2], rgba=_ACT, width=3.0, z=y,
+                     plane="xz")
+        meshcat.SetObject("/replay/goal", _sphere(0.012), _rgba_of(_GOAL))
+        meshcat.SetTransform("/replay/goal", _translation([goal[0], y, goal[1]]))
+        record_marker(meshcat, "/replay/reference", t, ref[ok, :2], radius=0.008, rgba=_REF,
+                      fps=fps, z=y, plane="xz")
+        record_marker(meshcat, "/replay/tool", t, xi[ok, :2], radius=0.008, rgba=_ACT,
+                      fps=fps, z=y, plane="xz")
+
+    page = record_html(build, simulate, req.out, fps=req.fps, decorate=decorate,
                        view=set_perspective_view)
+    tb, backend = out["batch"], out["backend"]
+    failed = bool(np.asarray(tb.failed).reshape(-1)[0])
+    task = backend.task if not cfg.task else Task.from_config(cfg.task)  # as runs.py
+    costs = {k: float(np.asarray(v, float).reshape(-1)[0])
+             for k, v in task.cost(tb).totals().items()}
+    term = next((t for t in task.terms if hasattr(t, "payload")), None)
+    info = {
+        "run_dir": str(req.run_dir), "update": req.update, "bed": b, "bed_file": str(bed_path),
+        "failed": failed, "html": str(page),
+        "total": None if failed else float(sum(costs.values())),
+        "components": None if failed else costs,
+        "payload": None if failed or term is None else
+        float(np.asarray(term.payload(tb), float).reshape(-1)[0]),
+        "target_payload": float(dcfg.target_payload),
+        "mean_stiffness": None if failed else float(np.mean(tb.stiffness[0, 0])),
+        "episode_s": float(dcfg.episode.duration),
+        "wall_time_s": float(np.asarray(tb.extras["wall_time"]).reshape(-1)[0]),
+    }
+    write_text_atomic(page.with_suffix(".json"), json.dumps(jsonable(info), indent=1))
+    if failed:
+        raise ValueError(f"the nominal rollout of update {req.update} on bed {b} failed in "
+                         f"the simulator (the recording up to the failure is in {page})")
+    return page
+
+
+#: World y (m) of the paths drawn in digging replays: the task plane (y = 0) projected
+#: onto the front of the gravel box (outer face at y = -0.17), on the camera's side.
+_DIG_PATH_Y = -0.175
+
+
+def _sphere(r: float):
+    from pydrake.geometry import Sphere
+
+    return Sphere(r)
+
+
+def _rgba_of(c):
+    from pydrake.geometry import Rgba
+
+    return Rgba(*c)
+
+
+def _translation(p):
+    from pydrake.math import RigidTransform
+
+    return RigidTransform(np.asarray(p, float))
 
 
 register_replayer("point_mass", _replay_point_mass)

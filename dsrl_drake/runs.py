@@ -67,6 +67,10 @@ class PolicySpec:
     # uniform s0 when the demos carry no stiffness (Rey Sec. 5.3): a number gives an
     # isotropic stiffness (one output), a list a diagonal one (one per dimension)
     default_stiffness: float | list[float] | None = None
+    # inputs = the first n_in demo dimensions (default all); the rest are extra
+    # integrated outputs named by extra_names (the digging pitch: n_in 2, [omega])
+    n_in: int | None = None
+    extra_names: list[str] | None = None
 
     def __post_init__(self):
         if (self.demos is None) == (self.file is None):
@@ -93,13 +97,19 @@ class ScenarioSpec:
     combine as the task's ``situation_reduce`` says).
     """
 
-    type: Literal["reference", "point_mass"] = "reference"
+    type: Literal["reference", "point_mass", "digging"] = "reference"
     starts: list[list[float]] | None = None  # default: the mean demo start
     dt: float = 0.01
     n_steps: int = 500
     obstacle: list[WallSpec] | None = None  # walls that stop the motion (Rey Sec. 4.3)
     point_mass: dict = field(default_factory=dict)
     situations: list[dict] | None = None
+    # type digging: the scenario config (a YAML path, repository-relative or absolute,
+    # or a mapping; default diagrams/digging_scenario.yaml), which fixes dt, the
+    # episode, the start, the beds and -- with an empty ``task`` -- the Eq. (35) cost;
+    # bed_mode "seed": each rollout on bed (seed mod n_beds), "all": on every bed
+    digging: str | dict | None = None
+    bed_mode: Literal["seed", "all"] = "seed"
 
 
 @dataclass
@@ -147,7 +157,8 @@ class RunConfig:
                               "'seed' key")
         try:
             Pi2Config.from_dict(self.pi2)
-            Task.from_config(self.task)
+            if self.task or self.scenario.type != "digging":  # digging: {} = Eq. (35)
+                Task.from_config(self.task)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"config: {exc}") from None
 
@@ -180,10 +191,7 @@ def _load_demos(spec: DemoSpec, base: Path | None) -> Demonstrations:
     if spec.lasa is not None:
         d = load_lasa(spec.lasa, demos=spec.demos, n_samples=spec.n_samples, scale=spec.scale)
     else:
-        path = Path(spec.file)
-        if not path.is_absolute() and base is not None and not path.exists():
-            path = base / path
-        d = Demonstrations.load(path)
+        d = Demonstrations.load(_resolve(spec.file, base))
         if spec.demos is not None:
             d = d.subset(spec.demos)
     if spec.mirror:
@@ -194,6 +202,17 @@ def _load_demos(spec: DemoSpec, base: Path | None) -> Demonstrations:
                            np.concatenate([d.times, d.times]), units=d.units,
                            name=d.name + "+mirror")
     return d
+
+
+def _resolve(file: str, base: Path | None) -> Path:
+    """A config's file path: as given, else relative to the config, else to the repository."""
+    path = Path(file)
+    if path.is_absolute() or path.exists():
+        return path
+    for root in (base, Path(__file__).resolve().parent.parent):
+        if root is not None and (root / path).exists():
+            return root / path
+    return path
 
 
 _POLICY_CACHE: dict = {}
@@ -215,10 +234,7 @@ def build_policy(spec: PolicySpec, base: Path | None = None):
 
 def _build_policy(spec: PolicySpec, base: Path | None):
     if spec.file is not None:
-        path = Path(spec.file)
-        if not path.is_absolute() and base is not None and not path.exists():
-            path = base / path
-        return GmrPolicy.load(path), None
+        return GmrPolicy.load(_resolve(spec.file, base)), None
     demos = _load_demos(spec.demos, base)
     if spec.init == "seds":
         from .seds import fit_seds_demos
@@ -230,10 +246,16 @@ def _build_policy(spec: PolicySpec, base: Path | None):
         if spec.default_stiffness is not None:
             raise ConfigError("policy.default_stiffness is not supported with init: seds")
     else:
-        policy = GmrPolicy.fit(demos, spec.n_components, seed=spec.fit_seed,
-                               reg_covar=spec.reg_covar,
-                               parameterization=spec.parameterization,
-                               default_stiffness=spec.default_stiffness)
+        extra = {} if spec.n_in is None else {"n_in": spec.n_in}
+        if spec.extra_names is not None:
+            extra["extra_names"] = tuple(spec.extra_names)
+        try:
+            policy = GmrPolicy.fit(demos, spec.n_components, seed=spec.fit_seed,
+                                   reg_covar=spec.reg_covar,
+                                   parameterization=spec.parameterization,
+                                   default_stiffness=spec.default_stiffness, **extra)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"policy: {exc}") from None
     return policy, demos
 
 
@@ -292,8 +314,55 @@ def json_copy(d):
     return json.loads(json.dumps(d))
 
 
+def digging_config(cfg: RunConfig, base: Path | None = None):
+    """The :class:`~dsrl_drake.scenarios.digging.DiggingConfig` of a ``type: digging`` run."""
+    from .scenarios.digging import DEFAULT_CONFIG_PATH, load_digging_config
+
+    src = cfg.scenario.digging
+    if src is None:
+        src = DEFAULT_CONFIG_PATH
+    elif isinstance(src, str):
+        src = _resolve(src, base)
+    return load_digging_config(src)
+
+
+def _digging_problem(cfg: RunConfig, base: Path | None) -> Problem:
+    from .scenarios.digging import DiggingBackend, digging_backend_spec
+
+    sc = cfg.scenario
+    for k in ("starts", "obstacle", "situations"):
+        if getattr(sc, k):
+            raise ConfigError(f"scenario.{k}: not used by the digging scenario (its start, "
+                              "beds and episode are in scenario.digging)")
+    if sc.point_mass:
+        raise ConfigError("scenario.point_mass: not used by the digging scenario")
+    dcfg = digging_config(cfg, base)
+    policy, demos = build_policy(cfg.policy, base)
+    if cfg.backend != "drake":
+        raise ConfigError("backend: the digging scenario runs in Drake only (backend: drake)")
+    if cfg.parallel == "none":
+        backend = DiggingBackend(policy, dcfg, bed_mode=sc.bed_mode)
+    else:
+        spec = digging_backend_spec(policy, dcfg, bed_mode=sc.bed_mode)
+        if cfg.parallel == "pool":
+            from .rollouts.parallel import ProcessPoolBackend
+
+            backend = ProcessPoolBackend(spec, n_workers=cfg.workers)
+        else:
+            from .rollouts.ray_backend import RayBackend
+
+            backend = RayBackend(spec, address=cfg.ray_address, n_workers=cfg.workers)
+    # the empty-shovel reading travels with each rollout (extras['empty_weight'])
+    task = Task.from_config(cfg.task) if cfg.task else dcfg.task()
+    pi2 = Pi2Config.from_dict({"R": task.R, **cfg.pi2, "seed": cfg.seed})
+    sampler = build_sampler(cfg.exploration, policy)
+    return Problem(cfg, demos, policy, task, backend, sampler, pi2)
+
+
 def build_problem(cfg: RunConfig, base: Path | None = None) -> Problem:
     """Policy, task, backend, sampler and PI² options of a config."""
+    if cfg.scenario.type == "digging":
+        return _digging_problem(cfg, base)
     policy, demos = build_policy(cfg.policy, base)
     task = Task.from_config(cfg.task)
     sc = cfg.scenario
@@ -406,13 +475,17 @@ def train(problem: Problem, learners: Sequence[Pi2Learner], n_updates: int, *,
     start = learners[0].update_index
     if any(lr.update_index != start for lr in learners):
         raise ValueError("learners trained together must be at the same update")
+    # learners whose nominal is one of their rollouts (include_nominal, Rey Sec. 6)
+    # need no separate noiseless rollout
+    separate = not all(lr.config.include_nominal for lr in learners)
     for u in range(start, n_updates):
         asks = [lr.ask() for lr in learners]
         sizes = [a[0].shape[0] for a in asks]
         nominal = np.stack([lr.theta for lr in learners])
-        thetas = np.concatenate([a[0] for a in asks] + [nominal])
+        thetas = np.concatenate([a[0] for a in asks] + ([nominal] if separate else []))
         seeds = np.concatenate([rollout_seeds(lr, n) for lr, n in zip(learners, sizes)]
-                               + [[nominal_seed(lr) for lr in learners]])
+                               + ([[nominal_seed(lr) for lr in learners]] if separate
+                                  else []))
         tb = problem.backend.run(thetas, seeds)
         costs = problem.task.cost(tb)
         offs = np.cumsum([0] + sizes)
@@ -421,8 +494,10 @@ def train(problem: Problem, learners: Sequence[Pi2Learner], n_updates: int, *,
         stats = getattr(problem.backend, "last_stats", None)
         for i, lr in enumerate(learners):
             res = _result(costs, tb, slice(offs[i], offs[i + 1]))
-            nom = _result(costs, tb, slice(n_tot + i, n_tot + i + 1))
-            rec = lr.tell(res, noiseless=None if lr.config.include_nominal else nom)
+            nom = None
+            if separate and not lr.config.include_nominal:
+                nom = _result(costs, tb, slice(n_tot + i, n_tot + i + 1))
+            rec = lr.tell(res, noiseless=nom)
             if tb.failed is not None:
                 rec["n_backend_failed"] = int(np.sum(tb.failed[offs[i]:offs[i + 1]]))
             if stats is not None and len(learners) == 1:
@@ -463,7 +538,7 @@ def _save_state(path: Path, state: dict) -> None:
     """Learner state -> npz (arrays) + JSON (everything else), atomically, no pickle."""
     arrays = {k: v for k, v in state.items() if isinstance(v, np.ndarray)}
     rest = {k: v for k, v in state.items() if not isinstance(v, np.ndarray)}
-    arrays["__json__"] = np.array(json.dumps(_jsonable(rest)))
+    arrays["__json__"] = np.array(json.dumps(jsonable(rest)))
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, **arrays)
     os.replace(tmp, path)
@@ -476,13 +551,13 @@ def _load_state(path: Path) -> dict:
     return state
 
 
-def _jsonable(v):
+def jsonable(v):
     if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
+        return {str(k): jsonable(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
+        return [jsonable(x) for x in v]
     if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
+        return jsonable(v.tolist())
     if isinstance(v, (np.floating, float)):
         f = float(v)
         return f if math.isfinite(f) else (None if math.isnan(f) else str(f))
@@ -518,7 +593,7 @@ def load_thetas(run_dir) -> np.ndarray:
 
 def write_history(run_dir: Path, history: list[dict]) -> None:
     """history.json and history.csv (one row per update)."""
-    _atomic_write_text(run_dir / "history.json", json.dumps(_jsonable(history), indent=1))
+    _atomic_write_text(run_dir / "history.json", json.dumps(jsonable(history), indent=1))
     if not history:
         return
     keys = list(history[0])
@@ -529,7 +604,7 @@ def write_history(run_dir: Path, history: list[dict]) -> None:
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         for rec in history:
-            w.writerow({k: _jsonable(rec.get(k, "")) for k in keys})
+            w.writerow({k: jsonable(rec.get(k, "")) for k in keys})
     os.replace(tmp, run_dir / "history.csv")
 
 
@@ -588,7 +663,7 @@ def run_learning(config=None, *, out=None, resume=None,
     n_done = [0]
 
     def on_update(u, records):
-        history.append(_jsonable(records[0]))
+        history.append(jsonable(records[0]))
         append_theta(run_dir, learner.theta)
         _save_state(ckpt, learner.state())
         write_history(run_dir, history)
@@ -627,6 +702,8 @@ def finalize_run(run_dir: Path, problem: Problem, learner: Pi2Learner,
     """Final policy, summary.json and figures of a finished run."""
     final = problem.policy.with_theta(learner.theta)
     final.save(run_dir / "policy_final.npz")
+    if problem.config.scenario.type == "digging":
+        return finalize_digging_run(run_dir, problem, learner, history)
     tb0, c0 = evaluate(problem, problem.policy.theta[None])
     tb1, c1 = evaluate(problem, learner.theta[None])
     np.savez(run_dir / "trajectories.npz", initial=tb0.x[0], final=tb1.x[0])
@@ -638,7 +715,7 @@ def finalize_run(run_dir: Path, problem: Problem, learner: Pi2Learner,
         final_total=float(sum(v[0] for v in c1.values())),
         n_failed=int(sum(r.get("n_failed", 0) for r in history)),
         units=problem.config.units)
-    _atomic_write_text(run_dir / "summary.json", json.dumps(_jsonable(summary), indent=1))
+    _atomic_write_text(run_dir / "summary.json", json.dumps(jsonable(summary), indent=1))
     try:
         from .plotting import plot_learning_curves, plot_run_policy
 
@@ -646,6 +723,69 @@ def finalize_run(run_dir: Path, problem: Problem, learner: Pi2Learner,
                              title=problem.config.name)
         plot_run_policy(problem, final, tb0.x[0], tb1.x[0], run_dir / "policy_final.png")
     except ImportError:  # matplotlib missing: figures are optional, numbers are not
+        pass
+    return summary
+
+
+def evaluate_on_beds(problem: Problem, thetas: np.ndarray) -> tuple[TrajectoryBatch, dict]:
+    """Digging: every theta on every bed (rollout seeds 0..n_beds-1 select the beds).
+
+    Returns the batch (``n_thetas * n_beds`` rollouts, theta-major) and the cost
+    components ``(n_thetas, n_beds)`` (failed rollouts: NaN).
+    """
+    thetas = np.atleast_2d(thetas)
+    n_beds = len(digging_config(problem.config).beds)
+    rep = np.repeat(thetas, n_beds, axis=0)
+    seeds = np.tile(np.arange(n_beds), thetas.shape[0])
+    tb = problem.backend.run(rep, seeds)
+    totals = problem.task.cost(tb).totals()
+    out = {}
+    for k, v in totals.items():
+        v = np.asarray(v, float).copy()
+        if tb.failed is not None:
+            v[tb.failed] = np.nan
+        out[k] = v.reshape(thetas.shape[0], n_beds)
+    term = next((t for t in problem.task.terms if hasattr(t, "payload")), None)
+    out["payload"] = None if term is None else \
+        np.asarray(term.payload(tb), float).reshape(thetas.shape[0], n_beds)
+    return tb, out
+
+
+def finalize_digging_run(run_dir: Path, problem: Problem, learner: Pi2Learner,
+                         history: list[dict]) -> dict:
+    """Digging: initial and final policy evaluated on every bed; summary and figures."""
+    thetas = np.stack([problem.policy.theta, learner.theta])
+    tb, comp = evaluate_on_beds(problem, thetas)
+    payload = comp.pop("payload")
+    total = sum(comp.values())
+    n_beds = total.shape[1]
+    stiff = tb.stiffness[..., 0].reshape(2, n_beds, -1)
+    _atomic_savez(run_dir / "evaluation.npz", thetas=thetas, total=total,
+                  payload=np.asarray(payload, float),
+                  **{f"cost_{k}": v for k, v in comp.items()},
+                  x=tb.x.reshape(2, n_beds, *tb.x.shape[2:]), stiffness=stiff)
+
+    def row(i):
+        return {"total": float(np.nanmean(total[i])), "total_std": float(np.nanstd(total[i])),
+                "per_bed": total[i].tolist(),
+                "components": {k: float(np.nanmean(v[i])) for k, v in comp.items()},
+                "payload": float(np.nanmean(payload[i])), "payload_per_bed":
+                payload[i].tolist(), "mean_stiffness": float(np.nanmean(stiff[i]))}
+
+    summary = dict(name=problem.config.name, n_updates=problem.config.n_updates,
+                   seed=problem.config.seed, n_beds=int(n_beds),
+                   initial=row(0), final=row(1),
+                   initial_total=row(0)["total"], final_total=row(1)["total"],
+                   n_failed=int(sum(r.get("n_failed", 0) for r in history)),
+                   n_backend_failed=int(sum(r.get("n_backend_failed", 0) for r in history)),
+                   units="m")
+    _atomic_write_text(run_dir / "summary.json", json.dumps(jsonable(summary), indent=1))
+    try:
+        from .plotting import plot_learning_curves
+
+        plot_learning_curves(history, run_dir / "learning_curve.png",
+                             title=problem.config.name)
+    except ImportError:
         pass
     return summary
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from dsrl_drake.config import from_dict, load_yaml, to_dict
 from dsrl_drake.dmp import Dmp, DmpProblem, TimedViaPointCost
-from dsrl_drake.runs import _jsonable, train
+from dsrl_drake.runs import jsonable, train
 from dsrl_drake.scenarios.joint_pd import DrakeJointPdBackend, JointPdConfig
 from dsrl_drake.tasks import Task
 
@@ -251,7 +251,7 @@ def summary(res: Result, extra: dict | None = None) -> dict:
     out["two_phases"] = two_phase_report(res)
     if extra:
         out.update(extra)
-    return _jsonable(out)
+    return jsonable(out)
 
 
 def _stats_rows(d) -> dict:
@@ -269,7 +269,7 @@ def save(res: Result, out: Path) -> None:
         for k in ("ee", "q_d"):
             arrays[f"u{u}_{k}"] = tb.extras[k][:, 0]
     np.savez(out / "results.npz", **arrays)
-    (out / "history.json").write_text(json.dumps(_jsonable(res.histories), indent=1))
+    (out / "history.json").write_text(json.dumps(jsonable(res.histories), indent=1))
 
 
 # -------------------------------------------------------------------------- figures

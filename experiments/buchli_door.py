@@ -25,7 +25,7 @@ from _cli import CONFIGS, Progress, parser  # noqa: E402
 from dsrl_drake.config import from_dict, load_yaml, to_dict  # noqa: E402
 from dsrl_drake.dmp import Dmp, DmpProblem  # noqa: E402
 from dsrl_drake.protocols import write_json  # noqa: E402
-from dsrl_drake.runs import _jsonable  # noqa: E402
+from dsrl_drake.runs import jsonable  # noqa: E402
 from dsrl_drake.scenarios.joint_pd import DrakeJointPdBackend, JointPdConfig  # noqa: E402
 from dsrl_drake.switch_door import DoorConfig, DoorEnvironment, DoorOpeningCost  # noqa: E402
 from dsrl_drake.tasks import Task  # noqa: E402
@@ -135,7 +135,7 @@ def summary(res: dict) -> dict:
         "n_failed_rollouts": int(sum(r.get("n_backend_failed", 0)
                                      for h in res["histories"] for r in h)),
     }
-    return _jsonable(out)
+    return jsonable(out)
 
 
 def plots(res: dict, out: Path) -> None:
@@ -167,7 +167,7 @@ def main(argv=None):
     cfg = load(args.config)
     res = run(cfg, args.runs, args.seed, args.updates, progress=Progress(cfg.name))
     np.savez(out / "results.npz", thetas=res["thetas"], psi_N=res["psi_N"])
-    (out / "history.json").write_text(json.dumps(_jsonable(res["histories"]), indent=1))
+    (out / "history.json").write_text(json.dumps(jsonable(res["histories"]), indent=1))
     if not args.no_plots:
         plots(res, out)
     s = summary(res)

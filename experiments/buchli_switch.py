@@ -26,7 +26,7 @@ from _cli import CONFIGS, Progress, parser  # noqa: E402
 from dsrl_drake.config import from_dict, load_yaml, to_dict  # noqa: E402
 from dsrl_drake.dmp import Dmp, DmpProblem, minimum_jerk  # noqa: E402
 from dsrl_drake.protocols import write_json  # noqa: E402
-from dsrl_drake.runs import _jsonable  # noqa: E402
+from dsrl_drake.runs import jsonable  # noqa: E402
 from dsrl_drake.scenarios.joint_pd import DrakeJointPdBackend, JointPdConfig  # noqa: E402
 from dsrl_drake.switch_door import (  # noqa: E402
     LightSwitchEnvironment,
@@ -149,7 +149,7 @@ def summary(res: dict) -> dict:
         "n_failed_rollouts": int(sum(r.get("n_backend_failed", 0)
                                      for h in res["histories"] for r in h)),
     }
-    return _jsonable(out)
+    return jsonable(out)
 
 
 def plots(res: dict, out: Path) -> None:
@@ -194,7 +194,7 @@ def main(argv=None):
     res = run(cfg, args.runs, args.seed, args.updates, progress=Progress(cfg.name))
     np.savez(out / "results.npz", thetas=res["thetas"], psi_N=res["psi_N"],
              flipped=res["flipped"])
-    (out / "history.json").write_text(json.dumps(_jsonable(res["histories"]), indent=1))
+    (out / "history.json").write_text(json.dumps(jsonable(res["histories"]), indent=1))
     if not args.no_plots:
         plots(res, out)
     s = summary(res)

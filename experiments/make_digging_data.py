@@ -70,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--demos-only", action="store_true", help="only write the demos")
     ap.add_argument("--evaluate", default="",
                     help="s0 values: run the initial policy on every bed of the config")
+    ap.add_argument("--summary", default="make_digging_data.json",
+                    help="JSON summary file name (in --out)")
     args = ap.parse_args(argv)
 
     cfg = load_digging_config(args.config)
@@ -132,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
             summary["evaluate"][str(s0)] = {"payload": W.tolist(), "fraction": frac.tolist(),
                                             "cost": tot}
     out.mkdir(parents=True, exist_ok=True)
-    (out / "make_digging_data.json").write_text(json.dumps(summary, indent=1))
+    (out / args.summary).write_text(json.dumps(summary, indent=1))
     return 0
 
 

@@ -1,8 +1,15 @@
+import os
+
 import numpy as np
 import pytest
 
+from dsrl_drake import viz
 from dsrl_drake.demos import load_lasa
 from dsrl_drake.policy import GmrPolicy
+
+#: CI=true turns a missing browser into a failure instead of a skip.
+IN_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+CHROMIUM = viz.find_chromium()
 
 
 @pytest.fixture(scope="session")
@@ -18,3 +25,14 @@ def nshape_policy(nshape_demos):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def browser():
+    if CHROMIUM is None:
+        msg = "chromium not found (run .ci/install_chromium.sh or set DSRL_CHROMIUM)"
+        if IN_CI:
+            pytest.fail(f"CI=true: {msg}")
+        pytest.skip(msg)
+    with viz.HeadlessChromium(CHROMIUM) as b:
+        yield b

@@ -190,6 +190,18 @@ def test_teacher_demos_and_their_file(tmp_path, smoke_cfg):
     assert isinstance(Demonstrations.load(path), Demonstrations)
 
 
+def test_shipped_demos_and_beds():
+    cfg = S.load_digging_config(S.DEFAULT_CONFIG_PATH)
+    data = D.load_digging_demos(cfg.resolve(cfg.demos))
+    assert data.demos.n_demos == 5 and data.demos.dim == 3
+    np.testing.assert_allclose(data.goal, cfg.episode.goal)
+    beds = S.load_beds(cfg.beds, cfg)                   # checked against the config
+    assert len({b.digest() for b in beds}) == len(beds) >= 5
+    surfaces = np.array([b.surface for b in beds])
+    assert np.all(np.abs(surfaces - cfg.gravel.bed_depth) < 0.01)
+
+
+# ----------------------------------------------------------------- the Diagram
 def test_diagram_holds_plant_pebbles_weld_controller_policy(smoke_backend, smoke_cfg):
     h = smoke_backend.handle
     names = {s.get_name() for s in h.diagram.GetSystems()}
@@ -200,6 +212,9 @@ def test_diagram_holds_plant_pebbles_weld_controller_policy(smoke_backend, smoke
     pebbles = [plant.get_body(i) for i in plant.GetBodyIndices(h.scene.gravel)]
     assert len(pebbles) == smoke_cfg.gravel.count
     assert plant.num_positions(h.scene.gravel) == 3 * smoke_cfg.gravel.count   # planar
+    shipped = S.load_digging_config(S.DEFAULT_CONFIG_PATH).gravel
+    for name in ("radius", "radius_spread", "mass", "planes", "friction", "joint"):
+        assert getattr(smoke_cfg.gravel, name) == getattr(shipped, name)   # same pebbles
     assert h.scene.models.shovel_weld.type_name() == "weld"
     # the sensor reads the plant's reaction forces; the controller drives the iiwa
     conns = {(src.get_name(), src.get_output_port(int(o)).get_name(), dst.get_name(),
@@ -219,11 +234,13 @@ def test_weld_reading_equals_payload_weight_static(smoke_cfg, smoke_policy):
     g = smoke_cfg.gravel
     radii, masses = g.sizes()
     x0, z0 = h.xi_start[0], h.xi_start[1]
+    n_planes = len(g.planes)
     q = np.zeros((g.count, 3))
-    in_blade = np.arange(g.count) < 6                  # 2 per plane on the blade floor
+    in_blade = np.arange(g.count) < 2 * n_planes       # 2 per plane on the blade floor
+    assert in_blade.sum() >= 6 and (~in_blade).sum() >= 1
     for i in range(g.count):
         if in_blade[i]:
-            q[i] = [x0 - 0.035 + 0.07 * (i // 3), z0 + radii[i] + 1e-3, 0.0]
+            q[i] = [x0 - 0.035 + 0.07 * (i // n_planes), z0 + radii[i] + 1e-3, 0.0]
         else:                                          # on the box floor, far away
             q[i] = [0.85 - 0.04 * (i % 2), radii[i] + 1e-3, 0.0]
     bed = S.Bed(q=q.ravel(), v=np.zeros(3 * g.count), joint="planar", count=g.count,

@@ -5,7 +5,6 @@ where they fail (``.ci/install_chromium.sh`` installs it).
 """
 
 import argparse
-import os
 import socket
 import urllib.request
 
@@ -23,9 +22,6 @@ from dsrl_drake.replay import (
 )
 from dsrl_drake.runs import run_learning
 
-IN_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
-CHROMIUM = viz.find_chromium()
-
 # Screenshot comparison (800 x 600 viewport; a pixel "changed" if some channel differs by
 # more than 32/255). Measured here (Chromium 156, swiftshader WebGL): iiwa scene vs empty
 # scene (same camera) 7.6 % changed, mean |diff| 5.9 levels; the empty page rendered twice
@@ -35,17 +31,6 @@ MIN_CHANGED_3D = 0.02
 MIN_MEAN_ABS_3D = 1.5
 MIN_CHANGED_2D = 0.003
 MAX_NOISE = 0.001
-
-
-@pytest.fixture(scope="module")
-def browser():
-    if CHROMIUM is None:
-        msg = "chromium not found (run .ci/install_chromium.sh or set DSRL_CHROMIUM)"
-        if IN_CI:
-            pytest.fail(f"CI=true: {msg}")
-        pytest.skip(msg)
-    with viz.HeadlessChromium(CHROMIUM) as b:
-        yield b
 
 
 def _no_proxy_get(url: str, timeout: float = 10.0):
@@ -229,6 +214,8 @@ def test_replay_cli_and_errors(point_mass_run, tmp_path, capsys):
         replay_run(tmp_path)
     with pytest.raises(ValueError, match="situation must be < 1"):
         replay_run(point_mass_run, update=0, situation=3, out=tmp_path / "x.html")
+    with pytest.raises(ValueError, match="bed applies to digging runs only.*'point_mass'"):
+        replay_run(point_mass_run, update=0, bed=0, out=tmp_path / "x.html")
     with pytest.raises(ValueError, match="already registered"):
         register_replayer("point_mass", lambda req: req.out)
 

@@ -9,7 +9,7 @@ Diagram (Rey Eq. (36)-(38), built once by :func:`build_digging_diagram`)::
                                    v_ref, omega_ref  ^ state(iiwa)   | actuation
                                                      |               v
                             MultibodyPlant (iiwa + shovel + gravel box + pebbles) + SceneGraph
-                                 | reaction forces, body poses
+                                 | reaction forces, state(iiwa)
                                  v
                             WeldWrenchSensor (the F/T weld, world frame)
 
@@ -39,6 +39,46 @@ gravel (collision filter). Two pebble models (``GravelConfig.joint``):
     ``plane spacing`` of a 2.5-D bed. Pebbles of different planes never touch
     (spacing > diameter).
 ``"free"``: free 3-D pebbles (6 DOF) over the whole box floor.
+
+The shipped scene and why (``diagrams/digging_scenario.yaml``)
+~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~~
+- *Planar pebbles*, 4 planes at y = +-0.0175, +-0.0525 m (slabs of 3.5 cm, together
+  the blade's 14 cm inner width). With the same 120 pebbles free 3-D pebbles spread
+  over the whole 0.50 x 0.30 m floor into a single layer (~3 cm): no bed to dig;
+  a 3-D bed as deep as the planar one needs ~2.1x the pebbles (the box is 2.1x
+  wider than the blade), at a multiple of the cost (measured numbers in the
+  report of issue 5). Planar pebbles halve the DOFs per pebble, spend every pebble
+  in front of the blade and cannot escape sideways.
+- *120 pebbles* (30 per plane), radius 1.4 cm +- 20 % (polydisperse: equal disks
+  crystallize into a jammed hexagonal packing), mass 0.0122 kg at the mean radius
+  (particle density 1060 kg/m^3: a lightweight expanded-clay/shale aggregate).
+  Settled bed depth 5.8 cm, bulk density 396 kg/m^3 (pebble mass / (0.50 m x
+  0.14 m x 5.8 cm)): ``W_target`` = level fill of the blade = 8.96e-4 m^3 x
+  396 kg/m^3 x g = 3.48 N (the paper's target is 3.5 N).
+- Why these: the weights of Eq. (35) are per N of payload; with rock pebbles
+  (2650 kg/m^3, ``W_target`` 8.7 N) the gravel term dominated and the payload kept
+  growing up to s = 700-1000 N/m (granular resistance scales with the weight, so a
+  stiffer arm always dug more), i.e. the best constant stiffness lay far above
+  400 N/m; the lighter aggregate moves the penetration threshold by the same factor
+  (2.5) and the payload saturates at ~250 N/m. A *shallow bed* (1.5 x the blade's
+  wall height) lets the box floor bound the dig: the deeper beds tried first
+  (8.6 cm, 3 planes of 1.5 cm pebbles) heaped the blade to 130 % of the level fill.
+- *Friction 0.6* for pebbles, shovel and box (the prototype's value); pebble
+  friction 0.2-0.5 was tried: lower friction lets the blade heap more at high
+  stiffness, it does not make the payload saturate earlier.
+- *Measured trade-off*: see ``data/digging/make_digging_data.json`` (initial policy,
+  5 beds, ``experiments/make_digging_data.py --evaluate``) and the report of issue
+  5. Outcomes are bimodal per bed (the blade gets under the berm it pushes, or rides
+  over it): compare means over beds.
+- *Teacher*: slice in along the blade axis at -0.8 rad (so the edge, not the face,
+  leads; a vertical plunge with a flat blade is a bearing-capacity test the arm
+  loses below ~1000 N/m), the tip reaching the floor, drag 18 cm along the floor,
+  scoop (tip up to 0.45 rad) and lift to the goal 20 cm above the floor.
+- *15 s episodes* (Rey Sec. 6), demos of 10.4-12 s at 6 cm/s.
+- *Pebble sleeping* (``GravelConfig.sleep``): pebbles at rest 8 cm or more from the
+  shovel, none of whose neighbours moves, are locked (their DOFs and mutual
+  contacts leave the SAP problem) and woken when the shovel or a moving neighbour
+  comes near; about half of the pebbles sleep at any time, ~1.6x faster.
 
 Beds
 ----
@@ -109,7 +149,7 @@ from .. import cartesian as C
 from .._checks import as_float_array, check_int
 from ..cartesian import CartesianImpedanceGains
 from ..config import ConfigError, from_dict, load_yaml, to_dict
-from ..digging import GRAVITY, digging_task, level_fill_weight
+from ..digging import GRAVITY, ScoopParams, digging_task, level_fill_weight
 from ..models import (
     GRAVEL_BOX_INNER,
     GRAVEL_BOX_POSITION,
@@ -246,12 +286,12 @@ class GravelConfig:
     """
 
     count: int = 120
-    radius: float = 0.015
-    radius_spread: float = 0.25
+    radius: float = 0.014
+    radius_spread: float = 0.2
     radius_seed: int = 0
-    mass: float = 0.0375
+    mass: float = 0.0122
     joint: str = "planar"
-    planes: list[float] = field(default_factory=lambda: [-0.04667, 0.0, 0.04667])
+    planes: list[float] = field(default_factory=lambda: [-0.0525, -0.0175, 0.0175, 0.0525])
     friction: float = 0.6
     resolution_factor: float = 0.5
     dissipation: float = 20.0
@@ -265,8 +305,8 @@ class GravelConfig:
     sleep_distance: float = 0.08
     sleep_speed: float = 0.01
     sleep_interval: int = 10
-    bed_depth: float = 0.07
-    bulk_density: float = 900.0
+    bed_depth: float = 0.058
+    bulk_density: float = 396.0
 
     def sizes(self) -> tuple[np.ndarray, np.ndarray]:
         """Per-pebble radii and masses, arrays (count,)."""
@@ -336,9 +376,9 @@ class EpisodeConfig:
         Weights of Rey Eq. (35).
     """
 
-    duration: float = 10.0
+    duration: float = 15.0
     start: list[float] = field(default_factory=lambda: [0.50, 0.17, 0.0])
-    goal: list[float] = field(default_factory=lambda: [0.76, 0.20, 0.45])
+    goal: list[float] = field(default_factory=lambda: [0.78, 0.20, 0.45])
     target_payload: float | None = None
     payload_window: float = 0.1
     w_gravel: float = 1.0
@@ -361,15 +401,16 @@ class TeacherConfig:
 
     n_demos: int = 5
     seed: int = 0
-    entry_x: float = 0.60
-    depth: float = 0.06
-    angle: float = -0.70
-    drag_depth: float = 0.035
-    drag: float = 0.12
-    drag_angle: float = -0.20
-    speed: float = 0.06
-    scoop_angle: float = 0.45
-    approach: float = 0.09
+    # defaults: the base scoop of dsrl_drake.digging (one source of the numbers)
+    entry_x: float = ScoopParams.entry_x
+    depth: float = ScoopParams.depth
+    angle: float = ScoopParams.angle
+    drag_depth: float = ScoopParams.drag_depth
+    drag: float = ScoopParams.drag
+    drag_angle: float = ScoopParams.drag_angle
+    speed: float = ScoopParams.speed
+    scoop_angle: float = ScoopParams.scoop_angle
+    approach: float = ScoopParams.approach
     variation: dict[str, float] = field(default_factory=lambda: {
         "entry_x": 0.02, "depth": 0.008, "drag_depth": 0.008, "angle": 0.10, "speed": 0.01})
     dt: float = 0.01
@@ -377,8 +418,6 @@ class TeacherConfig:
 
     def scoop_params(self):
         """The base :class:`~dsrl_drake.digging.ScoopParams`."""
-        from ..digging import ScoopParams
-
         names = [f.name for f in dataclasses.fields(ScoopParams)]
         return ScoopParams(**{n: getattr(self, n) for n in names})
 
@@ -411,7 +450,7 @@ class PolicyConfig:
     """
 
     n_components: int = 4
-    default_stiffness: float = 250.0
+    default_stiffness: float = 150.0
     em_seed: int = 1
 
 

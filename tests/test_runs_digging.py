@@ -1,0 +1,144 @@
+"""Digging learning runs (``scenario.type: digging``) and the Fig. 16-17 protocol, smoke scene.
+
+The smoke scene has 10 pebbles and 1 s episodes; its beds are settled here (< 1 s each).
+"""
+
+import json
+
+import numpy as np
+import pytest
+from test_experiments import EXP, load
+
+from dsrl_drake.config import ConfigError, load_yaml
+from dsrl_drake.runs import (
+    build_problem,
+    digging_config,
+    evaluate_on_beds,
+    load_config,
+    load_thetas,
+    rollout_seeds,
+    run_learning,
+    train,
+)
+from dsrl_drake.scenarios import digging as S
+
+
+@pytest.fixture(scope="module")
+def bed_paths(tmp_path_factory):
+    d = tmp_path_factory.mktemp("beds")
+    cfg = S.load_digging_config(S.SMOKE_CONFIG_PATH)
+    return [str(S.settle_bed(cfg, seed).save(d / f"bed_{seed}.npz")) for seed in (0, 1)]
+
+
+def smoke_run_config(bed_paths, **over):
+    cfg = load_yaml(EXP / "configs" / "fig16_17_digging.yaml")
+    scene = load_yaml(S.SMOKE_CONFIG_PATH)
+    scene["beds"] = list(bed_paths)
+    cfg["scenario"]["digging"] = scene
+    cfg.update(parallel="none", n_updates=2)
+    cfg["pi2"]["n_rollouts"] = 3
+    cfg.update(over)
+    return cfg
+
+
+def test_shipped_run_config_is_rey_sec6():
+    cfg = load_config(EXP / "configs" / "fig16_17_digging.yaml")
+    assert cfg.scenario.type == "digging" and cfg.n_updates == 10
+    assert cfg.pi2["n_rollouts"] == 8 and cfg.pi2["include_nominal"] is True
+    assert cfg.policy.n_components == 4 and cfg.policy.n_in == 2
+    assert cfg.exploration.type == "homogeneous"
+    assert set(cfg.exploration.block_scales) == {"omega", "stiffness"}
+    dcfg = digging_config(cfg)
+    assert len(dcfg.beds) >= 5 and dcfg.episode.duration == 15.0
+
+
+@pytest.mark.parametrize("over, match", [
+    ({"backend": "numpy"}, "runs in Drake only"),
+    ({"scenario": {"type": "digging", "starts": [[0.0, 0.0]]}}, "scenario.starts"),
+    ({"scenario": {"type": "digging", "digging": "no/such/scene.yaml"}},
+     "digging config not found"),
+    ({"scenario": {"type": "digging", "bed_mode": "every"}}, "bed_mode"),
+])
+def test_bad_digging_run_config(bed_paths, over, match):
+    cfg = smoke_run_config(bed_paths)
+    if "scenario" in over:
+        over = {"scenario": {**over["scenario"],
+                             **({} if "digging" in over["scenario"]
+                                else {"digging": cfg["scenario"]["digging"]})}}
+    cfg.update(over)
+    with pytest.raises((ConfigError, FileNotFoundError), match=match):
+        build_problem(load_config(cfg))
+
+
+def test_policy_and_task_of_a_digging_run(bed_paths):
+    problem = build_problem(load_config(smoke_run_config(bed_paths)))
+    p = problem.policy
+    assert p.n_in == 2 and dict(p.blocks) == {"velocity": 2, "omega": 1, "stiffness": 1}
+    np.testing.assert_allclose(p(np.zeros((1, 2)))[0, 3], 150.0, rtol=1e-9)  # uniform s0
+    names = [t.name for t in problem.task.terms]
+    assert {"gravel", "goal", "force", "stiffness", "acceleration"} <= set(names)
+    assert problem.pi2.R == pytest.approx(1e-12)                   # Rey Eq. (35)
+
+
+class _Counting:
+    def __init__(self, inner):
+        self.inner, self.n_params, self.calls = inner, inner.n_params, []
+
+    def run(self, thetas, seeds=None):
+        self.calls.append(np.asarray(thetas).shape[0])
+        return self.inner.run(thetas, seeds)
+
+    def close(self):
+        self.inner.close()
+
+
+def test_nominal_is_one_of_the_rollouts_no_extra_rollout(bed_paths):
+    """Rey Sec. 6: the nominal is one of the N_r rollouts and the update's evaluation."""
+    problem = build_problem(load_config(smoke_run_config(bed_paths)))
+    problem.backend = _Counting(problem.backend)
+    learner = problem.make_learner(0)
+    theta0 = learner.theta.copy()
+    (hist,) = train(problem, [learner], 1)
+    assert problem.backend.calls == [3]                            # not 3 + 1
+    tb, comp = evaluate_on_beds(problem, theta0[None])
+    # the record's noiseless cost is the nominal rollout's, on the bed its seed selects
+    seed0 = rollout_seeds(problem.make_learner(0), 1)            # rollout 0 = the nominal
+    bed = int(problem.backend.inner.bed_indices(1, seed0)[0, 0])
+    total = sum(v for k, v in comp.items() if k != "payload")[0, bed]
+    assert hist[0]["total/noiseless"] == pytest.approx(total, rel=1e-9)
+
+
+def test_run_dir_resume_and_bed_evaluation(tmp_path, bed_paths):
+    cfg = smoke_run_config(bed_paths)
+    a = run_learning(cfg, out=tmp_path / "a")
+    b = run_learning(cfg, out=tmp_path / "b", stop_after=1)
+    assert not (b / "summary.json").is_file()
+    run_learning(resume=b)
+    np.testing.assert_array_equal(load_thetas(a), load_thetas(b))   # resumed == uninterrupted
+    s = json.loads((a / "summary.json").read_text())
+    assert s["n_beds"] == 2 and len(s["final"]["per_bed"]) == 2
+    ev = np.load(a / "evaluation.npz", allow_pickle=False)
+    assert ev["total"].shape == (2, 2) and ev["payload"].shape == (2, 2)
+    np.testing.assert_allclose(ev["total"].mean(1), [s["initial"]["total"], s["final"]["total"]])
+    # the initial policy's stiffness is s0 on every step
+    np.testing.assert_allclose(ev["stiffness"][0], 150.0, rtol=1e-6)
+    assert np.all(ev["payload"] >= 0)
+
+
+def test_fig16_17_protocol_smoke_and_resume(tmp_path):
+    mod = load("fig16_17_digging")
+    out = tmp_path / "p"
+    args = ["--smoke", "--parallel", "none", "--out", str(out)]
+    s1 = mod.main(args)
+    for f in ("summary.json", "fig16_learning_curves.png", "fig17_sweep.png"):
+        assert (out / f).is_file(), f
+    assert [r["s"] for r in s1["sweep"]] == [100.0, 400.0]
+    assert set(s1["learning"]) == {"150", "400"}
+    c = s1["claims"]
+    assert c["best_constant"]["s"] in (100.0, 400.0)
+    assert isinstance(c["sweep_interior_optimum"], bool)
+    # a second call finds every stage done and reproduces the report exactly
+    mtimes = {p: p.stat().st_mtime_ns for p in (out / "sweep").iterdir()}
+    s2 = mod.main(args)
+    assert {p: p.stat().st_mtime_ns for p in (out / "sweep").iterdir()} == mtimes
+    assert s2["learning"] == s1["learning"] and s2["sweep"] == s1["sweep"]
