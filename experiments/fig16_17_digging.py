@@ -191,8 +191,12 @@ def _figures(sweep, runs, per_s0, out: Path) -> None:
                     continue
                 ax.plot(u, np.nanmean(vals, 0), "-o" if comp == "total" else "-",
                         lw=2 if comp == "total" else 1, ms=3, label=comp)
-            ax.set(xlabel="update", ylabel="cost of the nominal rollout",
-                   title=f"s0 = {s0:g} N/m ({len(hists)} seeds, mean)")
+            d = per_s0.get(f"{s0:g}")
+            if d is not None:  # initial and final policy, mean over every bed
+                ax.plot([0, n], [d["total"]["initial"], d["total"]["final"]], "ks", ms=6,
+                        label="total, mean over all beds")
+            ax.set(xlabel="update", ylabel="cost of the nominal rollout (its bed)",
+                   title=f"s0 = {s0:g} N/m ({len(hists)} seed{'s' * (len(hists) > 1)}, mean)")
             ax.axhline(0, color="k", lw=0.5)
             ax.legend(fontsize=7)
         fig.suptitle("Rey Fig. 16: digging learning curves (components, Eq. (35))")
