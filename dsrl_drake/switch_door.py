@@ -133,11 +133,18 @@ class SwitchConfig:
     model_path: str | None = None
 
 
-class LightSwitchEnvironment(JointPdEnvironment):
-    """The switch model, its detent and the logged switch state (``"switch"``)."""
+class _HingedFixture(JointPdEnvironment):
+    """A one-joint fixture welded at ``(radius, azimuth, height)`` around the arm's base
+    axis, with a generalized-force system on its joint; logs the fixture's state.
 
-    def __init__(self, cfg: SwitchConfig | None = None):
-        self.cfg = SwitchConfig() if cfg is None else cfg
+    Subclasses set ``model_file``, ``base_frame``, ``joint_name``, ``system_name``,
+    ``signal`` and :meth:`torque_system`.
+    """
+
+    model_file = base_frame = joint_name = system_name = signal = ""
+
+    def __init__(self, cfg):
+        self.cfg = cfg
         self.instance = None
 
     def pose(self) -> RigidTransform:
@@ -146,19 +153,36 @@ class LightSwitchEnvironment(JointPdEnvironment):
         return RigidTransform(RollPitchYaw(0.0, 0.0, c.azimuth), p)
 
     def add_models(self, plant: MultibodyPlant) -> None:
-        path = self.cfg.model_path or str(models_dir() / "light_switch.sdf")
+        path = self.cfg.model_path or str(models_dir() / self.model_file)
         (self.instance,) = Parser(plant).AddModels(path)
         plant.WeldFrames(plant.world_frame(),
-                         plant.GetFrameByName("switch_base", self.instance), self.pose())
+                         plant.GetFrameByName(self.base_frame, self.instance), self.pose())
+
+    def torque_system(self, nv: int, v_index: int) -> LeafSystem:  # pragma: no cover
+        raise NotImplementedError
 
     def add_systems(self, builder: DiagramBuilder, plant: MultibodyPlant) -> dict:
-        joint = plant.GetJointByName("toggle", self.instance)
-        det = builder.AddNamedSystem("detent", DetentTorque(
-            plant.num_velocities(), joint.velocity_start(), self.cfg.psi0, self.cfg.tau_b))
+        joint = plant.GetJointByName(self.joint_name, self.instance)
+        system = builder.AddNamedSystem(self.system_name, self.torque_system(
+            plant.num_velocities(), joint.velocity_start()))
         state = plant.get_state_output_port(self.instance)
-        builder.Connect(state, det.get_input_port(0))
-        builder.Connect(det.get_output_port(0), plant.get_applied_generalized_force_input_port())
-        return {"switch": state}
+        builder.Connect(state, system.get_input_port(0))
+        builder.Connect(system.get_output_port(0),
+                        plant.get_applied_generalized_force_input_port())
+        return {self.signal: state}
+
+
+class LightSwitchEnvironment(_HingedFixture):
+    """The switch model, its detent and the logged switch state (``"switch"``)."""
+
+    model_file, base_frame, joint_name = "light_switch.sdf", "switch_base", "toggle"
+    system_name, signal = "detent", "switch"
+
+    def __init__(self, cfg: SwitchConfig | None = None):
+        super().__init__(SwitchConfig() if cfg is None else cfg)
+
+    def torque_system(self, nv: int, v_index: int) -> LeafSystem:
+        return DetentTorque(nv, v_index, self.cfg.psi0, self.cfg.tau_b)
 
     def set_default_state(self, diagram, plant, root_context) -> None:
         ctx = plant.GetMyMutableContextFromRoot(root_context)
@@ -179,32 +203,17 @@ class DoorConfig:
     model_path: str | None = None
 
 
-class DoorEnvironment(JointPdEnvironment):
+class DoorEnvironment(_HingedFixture):
     """The door model, its hinge friction and the logged door state (``"door"``)."""
 
+    model_file, base_frame, joint_name = "door.sdf", "door_frame", "hinge"
+    system_name, signal = "hinge_friction", "door"
+
     def __init__(self, cfg: DoorConfig | None = None):
-        self.cfg = DoorConfig() if cfg is None else cfg
-        self.instance = None
+        super().__init__(DoorConfig() if cfg is None else cfg)
 
-    def pose(self) -> RigidTransform:
-        c = self.cfg
-        p = [c.radius * np.cos(c.azimuth), c.radius * np.sin(c.azimuth), c.height]
-        return RigidTransform(RollPitchYaw(0.0, 0.0, c.azimuth), p)
-
-    def add_models(self, plant: MultibodyPlant) -> None:
-        path = self.cfg.model_path or str(models_dir() / "door.sdf")
-        (self.instance,) = Parser(plant).AddModels(path)
-        plant.WeldFrames(plant.world_frame(),
-                         plant.GetFrameByName("door_frame", self.instance), self.pose())
-
-    def add_systems(self, builder: DiagramBuilder, plant: MultibodyPlant) -> dict:
-        joint = plant.GetJointByName("hinge", self.instance)
-        fr = builder.AddNamedSystem("hinge_friction", HingeFriction(
-            plant.num_velocities(), joint.velocity_start(), self.cfg.tau_s, self.cfg.omega_s))
-        state = plant.get_state_output_port(self.instance)
-        builder.Connect(state, fr.get_input_port(0))
-        builder.Connect(fr.get_output_port(0), plant.get_applied_generalized_force_input_port())
-        return {"door": state}
+    def torque_system(self, nv: int, v_index: int) -> LeafSystem:
+        return HingeFriction(nv, v_index, self.cfg.tau_s, self.cfg.omega_s)
 
 
 # ------------------------------------------------------------------ cost term

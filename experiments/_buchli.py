@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from dsrl_drake.config import from_dict, load_yaml, to_dict
-from dsrl_drake.dmp import Dmp, DmpProblem, TimedViaPointCost
+from dsrl_drake.dmp import Dmp, DmpProblem, TimedViaPointCost, minimum_jerk
 from dsrl_drake.runs import jsonable, train
 from dsrl_drake.scenarios.joint_pd import DrakeJointPdBackend, JointPdConfig
 from dsrl_drake.tasks import Task
@@ -27,6 +27,9 @@ from dsrl_drake.tasks import Task
 
 @dataclass
 class DmpSpec:
+    """The initial DMP: a minimum-jerk move from q0 to goal (over ``move_duration``, then
+    a hold until ``duration``, if given), constant initial gains in [k_min, k_max]."""
+
     q0: list[float]
     goal: list[float]
     duration: float
@@ -36,6 +39,38 @@ class DmpSpec:
     gains: float | list[float] = 1.0
     k_min: float | list[float] = 0.0
     k_max: float | list[float] = 1e9
+    move_duration: float | None = None
+
+
+def make_dmp(d: DmpSpec) -> Dmp:
+    """The DMP of a :class:`DmpSpec` (Buchli Sec. 5: minimum-jerk initial trajectories)."""
+    kw = dict(n_basis=d.n_basis, n_gain_basis=d.n_gain_basis, gains=d.gains, k_min=d.k_min,
+              k_max=d.k_max)
+    if d.move_duration is None:
+        return Dmp.from_minimum_jerk(d.q0, d.goal, d.duration, d.dt, **kw)
+    t = np.linspace(0.0, d.duration, int(round(d.duration / d.dt)) + 1)
+    q = minimum_jerk(d.q0, d.goal, d.move_duration, np.minimum(t, d.move_duration))[0]
+    return Dmp.from_trajectory(t, q, d.dt, **kw)
+
+
+@dataclass
+class PaperVariances:
+    """Buchli's exploration variances in his units: gain std ``sqrt(gain_var) *
+    gain_unit_scale`` (Nm/rad per gain weight), trajectory ``traj_std`` (rad)."""
+
+    gain_var: float = 1e-4
+    gain_unit_scale: float = 1.0
+    traj_std: float | list[float] = 0.0
+
+
+def environment_problem(cfg, dmp: Dmp, environment) -> DmpProblem:
+    """Backend, task, variances and PI² options of an experiment with an environment."""
+    robot = from_dict(JointPdConfig, cfg.robot, "config.robot")
+    backend = DrakeJointPdBackend(dmp, robot, environment=environment)
+    task = Task.from_config(cfg.task)
+    e = cfg.exploration
+    var = dmp.exploration_variances(e.traj_std, np.sqrt(e.gain_var) * e.gain_unit_scale)
+    return DmpProblem(dmp, task, backend, var, dmp.pi2_config(**cfg.pi2))
 
 
 @dataclass
@@ -63,10 +98,7 @@ def load(path: str | Path) -> ExperimentConfig:
 
 
 def build(cfg: ExperimentConfig) -> DmpProblem:
-    d = cfg.dmp
-    dmp = Dmp.from_minimum_jerk(d.q0, d.goal, d.duration, d.dt, n_basis=d.n_basis,
-                                n_gain_basis=d.n_gain_basis, gains=d.gains, k_min=d.k_min,
-                                k_max=d.k_max)
+    dmp = make_dmp(cfg.dmp)
     robot = from_dict(JointPdConfig, cfg.robot, "config.robot")
     backend = DrakeJointPdBackend(dmp, robot)
     task = Task.from_config(cfg.task)
@@ -408,3 +440,35 @@ def plot_ee_paths(res: Result, path: Path, title: str, run: int = 0) -> None:
     axes[0].legend(fontsize=7)
     fig.suptitle(f"{title} (run {run}; x: position at the via time)")
     save_figure(fig, path)
+
+
+def run_from_cli(doc: str, config, out_default: str, argv=None):
+    """Parse the via-point scripts' arguments, train, save: ``(args, out, result)``."""
+    from _cli import Progress, parser
+
+    ap = parser(doc, runs=3, updates=None, out=out_default)
+    ap.add_argument("--config", default=str(config), help="experiment config (YAML)")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    cfg = load(args.config)
+    res = run(cfg, args.runs, args.seed, args.updates, progress=Progress(cfg.name))
+    save(res, out)
+    return args, out, res
+
+
+def write_and_print_summary(res, out: Path, extra: dict, n_runs: int) -> dict:
+    """Write ``summary.json`` and print the two-phase numbers of a via-point run."""
+    from dsrl_drake.protocols import write_json
+
+    s = summary(res, extra)
+    print(f"summary: {write_json(out / 'summary.json', s)}")
+    tp = s["two_phases"]
+    c = s["costs"]["total"]
+    U = s["n_updates"]
+    print(f"total cost {c['0']['mean']:.4g} -> {c[str(U)]['mean']:.4g} (mean of {n_runs}); "
+          f"gain sum {tp['gain_sum']['initial']['mean']:.3g} -> max "
+          f"{tp['gain_sum']['max']['mean']:.3g} -> {tp['gain_sum']['final']['mean']:.3g}; "
+          f"via-time gains {tp['via_gain']['initial']['mean']:.3g} -> max "
+          f"{tp['via_gain']['max']['mean']:.3g} (updates {tp['via_gain']['update_of_max']}) -> "
+          f"{tp['via_gain']['final']['mean']:.3g}; wall {res.wall_time:.0f} s")
+    return s

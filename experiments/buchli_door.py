@@ -19,14 +19,21 @@ import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
-from _buchli import _stats, _take, train_runs  # noqa: E402
+from _buchli import (  # noqa: E402
+    DmpSpec,
+    PaperVariances,
+    _stats,
+    _take,
+    environment_problem,
+    make_dmp,
+    train_runs,
+)
 from _cli import CONFIGS, Progress, parser  # noqa: E402
 
 from dsrl_drake.config import from_dict, load_yaml, to_dict  # noqa: E402
-from dsrl_drake.dmp import Dmp, DmpProblem  # noqa: E402
+from dsrl_drake.dmp import DmpProblem  # noqa: E402
 from dsrl_drake.protocols import write_json  # noqa: E402
 from dsrl_drake.runs import jsonable  # noqa: E402
-from dsrl_drake.scenarios.joint_pd import DrakeJointPdBackend, JointPdConfig  # noqa: E402
 from dsrl_drake.switch_door import DoorConfig, DoorEnvironment, DoorOpeningCost  # noqa: E402
 from dsrl_drake.tasks import Task  # noqa: E402
 
@@ -34,33 +41,13 @@ CONFIG = CONFIGS / "buchli_door.yaml"
 
 
 @dataclass
-class DoorDmpSpec:
-    q0: list[float]
-    goal: list[float]
-    duration: float
-    dt: float
-    n_basis: int = 10
-    n_gain_basis: int | None = None
-    gains: float | list[float] = 20.0
-    k_min: float | list[float] = 5.0
-    k_max: float | list[float] = 500.0
-
-
-@dataclass
-class DoorExploration:
-    gain_var: float = 1e-4
-    gain_unit_scale: float = 1000.0
-    traj_std: float | list[float] = 0.03
-
-
-@dataclass
 class DoorExperimentConfig:
     name: str
     robot: dict
     door: dict
-    dmp: DoorDmpSpec
+    dmp: DmpSpec
     task: dict
-    exploration: DoorExploration = field(default_factory=DoorExploration)
+    exploration: PaperVariances = field(default_factory=PaperVariances)
     pi2: dict = field(default_factory=dict)
     n_updates: int = 100
     snapshots: list[int] = field(default_factory=lambda: [0, 6, 100])
@@ -71,17 +58,8 @@ def load(path) -> DoorExperimentConfig:
 
 
 def build(cfg: DoorExperimentConfig) -> DmpProblem:
-    d = cfg.dmp
-    dmp = Dmp.from_minimum_jerk(d.q0, d.goal, d.duration, d.dt, n_basis=d.n_basis,
-                                n_gain_basis=d.n_gain_basis, gains=d.gains, k_min=d.k_min,
-                                k_max=d.k_max)
-    robot = from_dict(JointPdConfig, cfg.robot, "config.robot")
     env = DoorEnvironment(from_dict(DoorConfig, cfg.door, "config.door"))
-    backend = DrakeJointPdBackend(dmp, robot, environment=env)
-    task = Task.from_config(cfg.task)
-    gain_std = np.sqrt(cfg.exploration.gain_var) * cfg.exploration.gain_unit_scale
-    var = dmp.exploration_variances(cfg.exploration.traj_std, gain_std)
-    return DmpProblem(dmp, task, backend, var, dmp.pi2_config(**cfg.pi2))
+    return environment_problem(cfg, make_dmp(cfg.dmp), env)
 
 
 def door_term(task: Task) -> DoorOpeningCost:

@@ -20,14 +20,21 @@ import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
-from _buchli import _stats, _take, train_runs  # noqa: E402
+from _buchli import (  # noqa: E402
+    DmpSpec,
+    PaperVariances,
+    _stats,
+    _take,
+    environment_problem,
+    make_dmp,
+    train_runs,
+)
 from _cli import CONFIGS, Progress, parser  # noqa: E402
 
 from dsrl_drake.config import from_dict, load_yaml, to_dict  # noqa: E402
-from dsrl_drake.dmp import Dmp, DmpProblem, minimum_jerk  # noqa: E402
+from dsrl_drake.dmp import DmpProblem  # noqa: E402
 from dsrl_drake.protocols import write_json  # noqa: E402
 from dsrl_drake.runs import jsonable  # noqa: E402
-from dsrl_drake.scenarios.joint_pd import DrakeJointPdBackend, JointPdConfig  # noqa: E402
 from dsrl_drake.switch_door import (  # noqa: E402
     LightSwitchEnvironment,
     SwitchConfig,
@@ -39,33 +46,13 @@ CONFIG = CONFIGS / "buchli_switch.yaml"
 
 
 @dataclass
-class SwitchDmpSpec:
-    q0: list[float]
-    goal: list[float]
-    move_duration: float
-    duration: float
-    dt: float
-    n_basis: int = 20
-    n_gain_basis: int | None = None
-    gains: float | list[float] = 2.0
-    k_min: float | list[float] = 2.0
-    k_max: float | list[float] = 30.0
-
-
-@dataclass
-class SwitchExploration:
-    gain_var: float = 1e-4
-    gain_unit_scale: float = 50.0
-
-
-@dataclass
 class SwitchExperimentConfig:
     name: str
     robot: dict
     switch: dict
-    dmp: SwitchDmpSpec
+    dmp: DmpSpec
     task: dict
-    exploration: SwitchExploration = field(default_factory=SwitchExploration)
+    exploration: PaperVariances = field(default_factory=PaperVariances)
     pi2: dict = field(default_factory=dict)
     n_updates: int = 50
     snapshots: list[int] = field(default_factory=lambda: [0, 4, 30])
@@ -75,23 +62,9 @@ def load(path) -> SwitchExperimentConfig:
     return from_dict(SwitchExperimentConfig, load_yaml(path), "config")
 
 
-def make_dmp(d: SwitchDmpSpec) -> Dmp:
-    """DMP fitted to a minimum-jerk move of ``move_duration`` followed by a hold."""
-    t = np.linspace(0.0, d.duration, int(round(d.duration / d.dt)) + 1)
-    q = minimum_jerk(d.q0, d.goal, d.move_duration, np.minimum(t, d.move_duration))[0]
-    return Dmp.from_trajectory(t, q, d.dt, n_basis=d.n_basis, n_gain_basis=d.n_gain_basis,
-                               gains=d.gains, k_min=d.k_min, k_max=d.k_max)
-
-
 def build(cfg: SwitchExperimentConfig) -> DmpProblem:
-    dmp = make_dmp(cfg.dmp)
-    robot = from_dict(JointPdConfig, cfg.robot, "config.robot")
     env = LightSwitchEnvironment(from_dict(SwitchConfig, cfg.switch, "config.switch"))
-    backend = DrakeJointPdBackend(dmp, robot, environment=env)
-    task = Task.from_config(cfg.task)
-    gain_std = np.sqrt(cfg.exploration.gain_var) * cfg.exploration.gain_unit_scale
-    var = dmp.exploration_variances(0.0, gain_std)
-    return DmpProblem(dmp, task, backend, var, dmp.pi2_config(**cfg.pi2))
+    return environment_problem(cfg, make_dmp(cfg.dmp), env)
 
 
 def switch_term(task: Task) -> SwitchFlippedCost:

@@ -8,27 +8,18 @@ the learning curve with its components, the end-effector paths and gain schedule
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import matplotlib
 
 matplotlib.use("Agg")
 import _buchli  # noqa: E402
-from _cli import CONFIGS, Progress, parser  # noqa: E402
-
-from dsrl_drake.protocols import write_json  # noqa: E402
+from _cli import CONFIGS  # noqa: E402
 
 CONFIG = CONFIGS / "buchli_viapoint_taskspace.yaml"
 
 
 def main(argv=None):
-    ap = parser(__doc__, runs=3, updates=None, out="runs/buchli_viapoint_taskspace")
-    ap.add_argument("--config", default=str(CONFIG), help="experiment config (YAML)")
-    args = ap.parse_args(argv)
-    out = Path(args.out)
-    cfg = _buchli.load(args.config)
-    res = _buchli.run(cfg, args.runs, args.seed, args.updates, progress=Progress(cfg.name))
-    _buchli.save(res, out)
+    args, out, res = _buchli.run_from_cli(
+        __doc__, CONFIG, "runs/buchli_viapoint_taskspace", argv)
     title = "iiwa, task-space via point"
     _buchli.plot_learning_curve(res, out / "fig5_learning_curve.png", title)
     _buchli.plot_ee_paths(res, out / "fig6_ee_paths.png", title)
@@ -46,17 +37,7 @@ def main(argv=None):
         **{str(u): peak_t[:, u].mean(0).tolist() for u in sorted(res.snapshots)}},
         "gain_at_via_time_per_joint": {
         str(u): K[:, u, k_via - 1].mean(0).tolist() for u in sorted(res.snapshots)}}
-    s = _buchli.summary(res, extra)
-    print(f"summary: {write_json(out / 'summary.json', s)}")
-    tp = s["two_phases"]
-    c = s["costs"]["total"]
-    U = s["n_updates"]
-    print(f"total cost {c['0']['mean']:.4g} -> {c[str(U)]['mean']:.4g} (mean of {args.runs}); "
-          f"gain sum {tp['gain_sum']['initial']['mean']:.3g} -> max "
-          f"{tp['gain_sum']['max']['mean']:.3g} -> {tp['gain_sum']['final']['mean']:.3g}; "
-          f"via-time gains {tp['via_gain']['initial']['mean']:.3g} -> max "
-          f"{tp['via_gain']['max']['mean']:.3g} (updates {tp['via_gain']['update_of_max']}) -> "
-          f"{tp['via_gain']['final']['mean']:.3g}; wall {res.wall_time:.0f} s")
+    _buchli.write_and_print_summary(res, out, extra, args.runs)
 
 
 if __name__ == "__main__":
