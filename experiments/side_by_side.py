@@ -51,10 +51,11 @@ from dsrl_drake.tasks import Task, via_distances  # noqa: E402
 
 CONFIG = CONFIGS / "side_by_side.yaml"
 SMOKE = CONFIGS / "side_by_side_smoke.yaml"
-ROWS = ("dmp", "gmr_open", "gmr_closed")
+ROWS = ("dmp", "gmr_open", "gmr_closed", "gmr_closed_trained")
 LABELS = {"dmp": "DMP + gain schedule (Buchli)",
           "gmr_open": "GMR DS + stiffness, open-loop reference (Rey)",
-          "gmr_closed": "GMR DS + stiffness, closed loop (re-anchored)"}
+          "gmr_closed": "GMR DS + stiffness, closed loop (re-anchored)",
+          "gmr_closed_trained": "GMR DS + stiffness, learned and run closed loop"}
 
 
 # ------------------------------------------------------------------- config
@@ -231,14 +232,22 @@ def run_platform(cfg: SideBySideConfig, p: PlatformSpec, velocity_field, demos) 
                 for s in seeds]
     th_gmr, curve_gmr = _train(SimpleNamespace(backend=be_open, task=task), learners,
                                p.n_updates, f"{p.name} gmr")
+    # the same learning, in the loop the policy then runs in (reference re-anchored)
+    be_closed = make_backend(p, fam_open.with_anchor(p.gmr.closed_loop_anchor), start_w)
+    learners_c = [Pi2Learner.from_policy(policy, sampler,
+                                         Pi2Config.from_dict({**opts, "seed": s}))
+                  for s in seeds]
+    th_gmr_c, curve_gmr_c = _train(SimpleNamespace(backend=be_closed, task=task), learners_c,
+                                   p.n_updates, f"{p.name} gmr closed")
     t_train = time.perf_counter() - t0
 
     # evaluation of the final thetas (and the initial one) under every perturbation
-    be_closed = make_backend(p, fam_open.with_anchor(p.gmr.closed_loop_anchor), start_w)
     final = {"dmp": (be_dmp, th_dmp[:, -1]), "gmr_open": (be_open, th_gmr[:, -1]),
-             "gmr_closed": (be_closed, th_gmr[:, -1])}
+             "gmr_closed": (be_closed, th_gmr[:, -1]),
+             "gmr_closed_trained": (be_closed, th_gmr_c[:, -1])}
     initial = {"dmp": (be_dmp, th_dmp[:1, 0]), "gmr_open": (be_open, th_gmr[:1, 0]),
-               "gmr_closed": (be_closed, th_gmr[:1, 0])}
+               "gmr_closed": (be_closed, th_gmr[:1, 0]),
+               "gmr_closed_trained": (be_closed, th_gmr_c[:1, 0])}
     perts = [Perturbation()] + list(p.perturbations)
     results, results0, paths = {}, {}, {}
     via = next((t for t in task.terms if t.name == "via"), None)
@@ -274,10 +283,11 @@ def run_platform(cfg: SideBySideConfig, p: PlatformSpec, velocity_field, demos) 
             "seeds": seeds, "columns": [q.name for q in perts], "table": summary,
             "initial_policy": summarize(results0), "details": extra,
             "deviation_from_unperturbed": deviations,
-            "learning_curves": {"dmp": curve_dmp, "gmr": curve_gmr},
+            "learning_curves": {"dmp": curve_dmp, "gmr": curve_gmr,
+                                "gmr_closed": curve_gmr_c},
             "wall_time_s": {"train": t_train, "total": wall},
             "_paths": paths, "_perts": perts, "_via": None if via is None else via.points,
-            "_thetas": {"dmp": th_dmp, "gmr": th_gmr}}
+            "_thetas": {"dmp": th_dmp, "gmr": th_gmr, "gmr_closed": th_gmr_c}}
 
 
 def deviation_report(paths, perts, dt: float, after: float = 1.0) -> dict:
@@ -304,7 +314,8 @@ def deviation_report(paths, perts, dt: float, after: float = 1.0) -> dict:
 
 # --------------------------------------------------------------------- figures
 _STYLE = {"dmp": dict(color="tab:blue", lw=1.6), "gmr_open": dict(color="tab:orange", lw=1.6),
-          "gmr_closed": dict(color="tab:green", lw=1.6, ls="--")}
+          "gmr_closed": dict(color="tab:green", lw=1.6, ls="--"),
+          "gmr_closed_trained": dict(color="tab:red", lw=1.6, ls=":")}
 
 
 def plot_paths(reports, path: Path) -> None:
@@ -359,7 +370,8 @@ def plot_curves(reports, path: Path) -> None:
 
     fig, axes = plt.subplots(1, len(reports), figsize=(5 * len(reports), 3.6), squeeze=False)
     for ax, r in zip(axes[0], reports):
-        for fam, color in (("dmp", "tab:blue"), ("gmr", "tab:orange")):
+        for fam, color in (("dmp", "tab:blue"), ("gmr", "tab:orange"),
+                           ("gmr_closed", "tab:red")):
             c = np.asarray(r["learning_curves"][fam], dtype=float)
             u = np.arange(c.shape[1])
             ax.plot(u, c.mean(0), color=color, lw=2, label=f"{fam} (mean)")
@@ -437,6 +449,8 @@ def run(cfg: SideBySideConfig, out: Path) -> dict:
                    "gmr_closed": "the same learned GMR theta run with the reference re-anchored "
                                  "to the measured position (anchor = closed_loop_anchor); the DMP "
                                  "has no closed-loop variant (its phase runs on)",
+                   "gmr_closed_trained": "a GMR learned (same budget, same seeds) with the "
+                                         "re-anchored reference and run with it",
                    "failed": "non-finite rollouts are left out of mean/std and counted"},
                "platforms": [{k: v for k, v in r.items() if not k.startswith("_")}
                              for r in reports],

@@ -294,7 +294,7 @@ def test_smoke_config_runs_and_writes_the_table(tmp_path):
     assert [p["name"] for p in data["platforms"]] == ["point_mass", "iiwa"]
     for p in data["platforms"]:
         assert p["columns"] == ["none", "push", "hold", "goal_shift"]
-        assert set(p["table"]) == {"dmp", "gmr_open", "gmr_closed"}
+        assert set(p["table"]) == {"dmp", "gmr_open", "gmr_closed", "gmr_closed_trained"}
         for row in p["table"].values():
             for cell in row.values():
                 assert len(cell["cost"]["per_seed"]) == 2
