@@ -310,3 +310,27 @@ def test_spec_is_picklable_and_builds(smoke_policy, smoke_cfg, smoke_beds, tmp_p
         **smoke_cfg.to_dict()["gravel"], "count": 6}})
     with pytest.raises(ValueError, match="pebbles"):
         smoke_beds[0].check(other)
+
+
+def test_weld_wrench_sensor_system_rotates_the_reaction_to_world(smoke_backend):
+    """WeldWrenchSensor (LeafSystem): ports; output = the weld's reaction wrench rotated to
+    world by hand (the plant state after 0.2 s of the smoke episode)."""
+    h = smoke_backend.handle
+    sensor, plant = h.sensor, h.plant
+    assert isinstance(sensor, S.WeldWrenchSensor)
+    assert sensor.get_output_port().get_name() == "wrench"
+    assert sensor.get_output_port().size() == 6
+    assert sensor.get_state_input_port().size() == 14          # iiwa [q, v]
+    with pytest.raises(RuntimeError, match="robot state"):
+        sensor.get_body_poses_input_port()
+    h.reset(None)
+    h.simulator.Initialize()
+    h.simulator.AdvanceTo(0.2)
+    ctx = sensor.GetMyContextFromRoot(h.context)
+    pc = h.plant_context
+    weld = h.scene.models.shovel_weld
+    F = plant.get_reaction_forces_output_port().Eval(pc)[int(weld.index())]
+    R = weld.frame_on_child().CalcPoseInWorld(pc).rotation().matrix()
+    w = sensor.get_output_port().Eval(ctx)
+    np.testing.assert_allclose(w, np.r_[R @ F.rotational(), R @ F.translational()],
+                               atol=1e-9)

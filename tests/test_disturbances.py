@@ -112,3 +112,18 @@ def test_errors():
         _force(field, [np.nan, 0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="force"):
         HalfPlaneForce().set_force(HalfPlaneForce().CreateDefaultContext(), [1.0])
+
+
+def test_state_force_system_base_ports_and_nonfinite_state():
+    """_StateForceSystem (the LeafSystem base of the disturbances): ports, NaN rejected."""
+    from dsrl_drake.systems.disturbances import _StateForceSystem
+
+    for system in (HalfPlaneForce([0.0, 10.0], [1.0, 0.0], -5.0), ViscousDamping(0.5, 2)):
+        assert isinstance(system, _StateForceSystem)
+        assert system.get_state_input_port().get_name() == "state"
+        assert system.get_state_input_port().size() == 4
+        assert system.get_force_output_port().size() == 2
+        ctx = system.CreateDefaultContext()
+        system.get_state_input_port().FixValue(ctx, [0.0, np.nan, 0.0, 0.0])
+        with pytest.raises(ValueError, match="non-finite"):
+            system.get_force_output_port().Eval(ctx)

@@ -335,3 +335,31 @@ def _cfg(mutate):
 def test_bad_configs(mutate, match):
     with pytest.raises(ConfigError, match=match):
         _cfg(mutate)
+
+
+def test_reference_source_system_ports_outputs_and_theta():
+    """ReferenceSource (LeafSystem): ports, outputs == the numpy family, theta via Context."""
+    from dsrl_drake.scenarios.side_by_side import ReferenceSource
+
+    goal = np.array([0.6, 0.3])
+    fam = GmrFamily(linear_ds(k=1.5, s0=300.0), goal, 0.01)
+    src = ReferenceSource(fam, 20)
+    assert src.get_input_port(0).get_name() == "task_state" and src.get_input_port(0).size() == 6
+    assert [(src.get_output_port(k).get_name(), src.get_output_port(k).size())
+            for k in range(3)] == [("x_ref", 2), ("v_ref", 2), ("stiffness", 1)]
+    ctx = src.CreateDefaultContext()
+    x0 = np.array([0.4, 0.2])
+    src.set_initial_state(ctx, x0)
+    src.get_input_port(0).FixValue(ctx, np.r_[x0, 0.0, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(src.GetOutputPort("x_ref").Eval(ctx), x0, atol=1e-12)
+    np.testing.assert_allclose(src.GetOutputPort("v_ref").Eval(ctx), -1.5 * (x0 - goal),
+                               rtol=1e-9)                 # GMR of the linear DS: v = -k x
+    assert src.GetOutputPort("stiffness").Eval(ctx)[0] == pytest.approx(300.0)
+    theta = fam.theta0.copy()
+    theta[:] = 0.0                                      # new theta through the Context
+    src.set_theta(ctx, theta)
+    np.testing.assert_allclose(src.GetOutputPort("v_ref").Eval(ctx),
+                               fam.outputs(0, fam.initial_state(x0[None]), x0[None],
+                                           fam.prepare(theta[None]))[1][0], rtol=1e-12)
+    with pytest.raises(ValueError, match="theta"):
+        src.set_theta(ctx, theta[:-1])

@@ -138,3 +138,25 @@ def test_experiment_smoke(exp, tmp_path):
     assert th.shape == (1, 3, 3 * 20 + 3 * 10)
     np.testing.assert_array_equal(th[0, :, :60], 0.0 * th[0, :, :60] + th[0, 0, :60])
     assert np.all(th[0, :, 60:] >= 2.0 - 1e-12)        # k_min = initial gains
+
+
+def test_detent_and_hinge_friction_systems():
+    """DetentTorque / HingeFriction (LeafSystems): ports, torque at v_index only."""
+    from dsrl_drake.switch_door import (
+        DetentTorque,
+        HingeFriction,
+        detent_torque,
+        regularized_coulomb,
+    )
+
+    for system, x, expected in (
+            (DetentTorque(5, 3, 0.3, 0.06), [0.1, 0.0], detent_torque(0.1, 0.3, 0.06)),
+            (HingeFriction(5, 3, 6.0, 0.01), [0.0, 0.004], regularized_coulomb(0.004, 6.0))):
+        assert system.get_input_port(0).get_name() == "state"
+        assert system.get_input_port(0).size() == 2
+        assert system.get_output_port(0).get_name() == "generalized_force"
+        ctx = system.CreateDefaultContext()
+        system.get_input_port(0).FixValue(ctx, x)
+        f = system.get_output_port(0).Eval(ctx)
+        assert f.shape == (5,) and np.count_nonzero(f[[0, 1, 2, 4]]) == 0
+        assert f[3] == pytest.approx(float(expected), rel=1e-12) and f[3] != 0.0
