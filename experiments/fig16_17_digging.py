@@ -25,7 +25,6 @@ smoke scene (10 pebbles, 1 s episodes, 2 rollouts x 2 updates) in about a minute
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -40,12 +39,6 @@ from dsrl_drake.runs import build_problem, evaluate_on_beds, load_config, run_le
 CONFIG = CONFIGS / "fig16_17_digging.yaml"
 SMOKE_SCENE = "diagrams/digging_scenario_smoke.yaml"
 COMPONENTS = ("gravel", "goal", "force", "stiffness", "acceleration", "control")
-
-
-def _atomic_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
 
 
 def run_config(args, s0: float, seed: int, *, smoke_beds: list[str] | None = None) -> dict:
@@ -101,7 +94,7 @@ def sweep_point(args, s: float, out: Path, beds) -> dict:
            "std": float(np.nanstd(total)), "payload": payload[0].tolist(),
            "components": {k: float(np.nanmean(v)) for k, v in comp.items()},
            "n_failed": int(np.sum(tb.failed)), "wall_s": time.perf_counter() - t0}
-    _atomic_json(path, row)
+    write_json(path, row)
     return row
 
 
