@@ -81,8 +81,8 @@ def rtf_per_core(cfg, n_workers: int) -> dict:
 
 
 def learning_wall(workers: int | None) -> dict:
-    from dsrl_drake.config import load_yaml
-    from dsrl_drake.runs import run_learning
+    from dsrl_drake.core.config import load_yaml
+    from dsrl_drake.runs.learning import run_learning
 
     cfg = load_yaml(ROOT / "experiments" / "configs" / "fig16_17_digging.yaml")
     cfg["workers"] = workers

@@ -2,7 +2,7 @@
 
 A config (YAML) names the robot, the DMP (start, goal, duration, servo step, basis
 functions, initial gains and their bounds), the exploration, the PI² options and the
-task (cost terms of :mod:`dsrl_drake.dmp`, Buchli Eq. (23)-(25)). :func:`run` trains
+task (cost terms of :mod:`dsrl_drake.policies.dmp`, Buchli Eq. (23)-(25)). :func:`run` trains
 ``n_runs`` learners (seeds ``seed + i``) in lockstep on the Drake joint-PD scenario,
 keeps every update's theta, and evaluates the snapshot updates (0/30/100) with
 noiseless rollouts.
@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from dsrl_drake.config import from_dict, load_yaml, to_dict
-from dsrl_drake.dmp import Dmp, DmpProblem, TimedViaPointCost, minimum_jerk
-from dsrl_drake.runs import jsonable, train
+from dsrl_drake.core.config import from_dict, load_yaml, to_dict
+from dsrl_drake.learning.tasks import Task
+from dsrl_drake.policies.dmp import Dmp, DmpProblem, TimedViaPointCost, minimum_jerk
+from dsrl_drake.runs.learning import jsonable, train
 from dsrl_drake.scenarios.joint_pd import DrakeJointPdBackend, JointPdConfig
-from dsrl_drake.tasks import Task
 
 
 @dataclass
@@ -184,7 +184,7 @@ def run(cfg: ExperimentConfig, n_runs: int, seed: int, n_updates: int | None = N
 
 
 def _take(tb, rows):
-    from dsrl_drake.tasks import TrajectoryBatch
+    from dsrl_drake.learning.tasks import TrajectoryBatch
 
     return TrajectoryBatch(x=tb.x[rows], dt=tb.dt, policy_states=tb.policy_states[rows],
                            stiffness=tb.stiffness[rows], velocities=tb.velocities[rows],
@@ -309,7 +309,7 @@ def plot_learning_curve(res: Result, path: Path, title: str) -> None:
     """Buchli Figs 3/5: noiseless cost per update, linear and log with components."""
     import matplotlib.pyplot as plt
 
-    from dsrl_drake.plotting import save_figure
+    from dsrl_drake.viz.plots import save_figure
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     comps = [c for c in ("total", "via", "gain", "acc") if c in
@@ -340,7 +340,7 @@ def plot_gain_phases(res: Result, path: Path, title: str) -> None:
     """Gain statistics per update (the two phases) next to the via cost."""
     import matplotlib.pyplot as plt
 
-    from dsrl_drake.plotting import save_figure
+    from dsrl_drake.viz.plots import save_figure
 
     rep = two_phase_report(res)["curves_mean_over_runs"]
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
@@ -377,7 +377,7 @@ def plot_joints_and_gains(res: Result, path: Path, title: str, joint_names, run:
     """Buchli Figs 4/7: joint trajectories (optional) and gain schedules at the snapshots."""
     import matplotlib.pyplot as plt
 
-    from dsrl_drake.plotting import save_figure
+    from dsrl_drake.viz.plots import save_figure
 
     dmp = res.problem.dmp
     n = dmp.n_dofs
@@ -422,7 +422,7 @@ def plot_ee_paths(res: Result, path: Path, title: str, run: int = 0) -> None:
     """Buchli Fig. 6: end-effector paths at the snapshots, three projections + via point."""
     import matplotlib.pyplot as plt
 
-    from dsrl_drake.plotting import save_figure
+    from dsrl_drake.viz.plots import save_figure
 
     term = via_term(res.problem.task)
     via = term.targets[0]
@@ -458,7 +458,7 @@ def run_from_cli(doc: str, config, out_default: str, argv=None):
 
 def write_and_print_summary(res, out: Path, extra: dict, n_runs: int) -> dict:
     """Write ``summary.json`` and print the two-phase numbers of a via-point run."""
-    from dsrl_drake.protocols import write_json
+    from dsrl_drake.runs.protocols import write_json
 
     s = summary(res, extra)
     print(f"summary: {write_json(out / 'summary.json', s)}")

@@ -30,17 +30,13 @@ from _buchli import (  # noqa: E402
     train_runs,
 )
 from _cli import CONFIGS, Progress, parser  # noqa: E402
+from dsrl_drake.runs.learning import jsonable  # noqa: E402
 
-from dsrl_drake.config import from_dict, load_yaml, to_dict  # noqa: E402
-from dsrl_drake.dmp import DmpProblem  # noqa: E402
-from dsrl_drake.protocols import write_json  # noqa: E402
-from dsrl_drake.runs import jsonable  # noqa: E402
-from dsrl_drake.switch_door import (  # noqa: E402
-    LightSwitchEnvironment,
-    SwitchConfig,
-    SwitchFlippedCost,
-)
-from dsrl_drake.tasks import Task  # noqa: E402
+from dsrl_drake.core.config import from_dict, load_yaml, to_dict  # noqa: E402
+from dsrl_drake.learning.tasks import Task  # noqa: E402
+from dsrl_drake.policies.dmp import DmpProblem  # noqa: E402
+from dsrl_drake.runs.protocols import write_json  # noqa: E402
+from dsrl_drake.scenarios.switch_door import LightSwitchEnvironment, SwitchConfig, SwitchFlippedCost  # noqa: E402
 
 CONFIG = CONFIGS / "buchli_switch.yaml"
 
@@ -128,7 +124,7 @@ def summary(res: dict) -> dict:
 def plots(res: dict, out: Path) -> None:
     import matplotlib.pyplot as plt
 
-    from dsrl_drake.plotting import save_figure
+    from dsrl_drake.viz.plots import save_figure
 
     cur = res["curves"]
     u = np.arange(res["thetas"].shape[1])

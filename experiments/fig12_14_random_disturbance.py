@@ -19,8 +19,8 @@ from pathlib import Path
 
 from _cli import CONFIGS, Progress, parser
 
-from dsrl_drake.demo_stiffness import random_disturbance_report
-from dsrl_drake.protocols import run_protocol, write_json
+from dsrl_drake.runs.protocols import run_protocol, write_json
+from dsrl_drake.runs.stiffness_report import random_disturbance_report
 
 VARIANTS = {
     "diagonal": CONFIGS / "fig12_14_random_disturbance.yaml",

@@ -32,9 +32,9 @@ from pathlib import Path
 import numpy as np
 from _cli import CONFIGS
 
-from dsrl_drake.config import load_yaml
-from dsrl_drake.protocols import write_json
-from dsrl_drake.runs import build_problem, evaluate_on_beds, load_config, run_learning
+from dsrl_drake.core.config import load_yaml
+from dsrl_drake.runs.learning import build_problem, evaluate_on_beds, load_config, run_learning
+from dsrl_drake.runs.protocols import write_json
 
 CONFIG = CONFIGS / "fig16_17_digging.yaml"
 SMOKE_SCENE = "diagrams/digging_scenario_smoke.yaml"

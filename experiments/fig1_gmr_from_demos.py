@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 from _cli import parser
 
-from dsrl_drake.demos import load_lasa
-from dsrl_drake.plotting import plot_policy
-from dsrl_drake.policy import GmrPolicy, rollout
-from dsrl_drake.protocols import write_json
+from dsrl_drake.demos.demonstrations import load_lasa
+from dsrl_drake.policies.gmr import GmrPolicy, rollout
+from dsrl_drake.runs.protocols import write_json
+from dsrl_drake.viz.plots import plot_policy
 
 
 def main(argv=None):

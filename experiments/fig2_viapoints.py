@@ -11,8 +11,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from _cli import CONFIGS, Progress, parser  # noqa: E402
 
-from dsrl_drake.plotting import plot_learning_curves, plot_run_policy, save_figure  # noqa: E402
-from dsrl_drake.protocols import run_protocol, write_json  # noqa: E402
+from dsrl_drake.runs.protocols import run_protocol, write_json  # noqa: E402
+from dsrl_drake.viz.plots import plot_learning_curves, plot_run_policy, save_figure  # noqa: E402
 
 
 def main(argv=None):

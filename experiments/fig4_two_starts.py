@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 from _cli import CONFIGS, Progress, parser
 
-from dsrl_drake.plotting import plot_learning_curves, plot_run_policy
-from dsrl_drake.protocols import run_protocol, write_json
-from dsrl_drake.tasks import via_distances
+from dsrl_drake.learning.tasks import via_distances
+from dsrl_drake.runs.protocols import run_protocol, write_json
+from dsrl_drake.viz.plots import plot_learning_curves, plot_run_policy
 
 
 def main(argv=None):

@@ -15,16 +15,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from _cli import parser  # noqa: E402
 
-from dsrl_drake.demos import load_lasa  # noqa: E402
-from dsrl_drake.exploration import (  # noqa: E402
+from dsrl_drake.demos.demonstrations import load_lasa  # noqa: E402
+from dsrl_drake.learning.exploration import (  # noqa: E402
     DiagonalNoise,
     homogeneous_variances,
     velocity_noise_norm,
     velocity_noise_norm_map,
 )
-from dsrl_drake.plotting import gaussian_ellipses, save_figure  # noqa: E402
-from dsrl_drake.policy import GmrPolicy, rollout  # noqa: E402
-from dsrl_drake.protocols import write_json  # noqa: E402
+from dsrl_drake.policies.gmr import GmrPolicy, rollout  # noqa: E402
+from dsrl_drake.runs.protocols import write_json  # noqa: E402
+from dsrl_drake.viz.plots import gaussian_ellipses, save_figure  # noqa: E402
 
 
 def main(argv=None):

@@ -18,18 +18,18 @@ import numpy as np  # noqa: E402
 from _cli import CONFIGS, Progress, parser  # noqa: E402
 from scipy.interpolate import CubicSpline  # noqa: E402
 
-from dsrl_drake.config import load_yaml  # noqa: E402
-from dsrl_drake.demos import Demonstrations  # noqa: E402
-from dsrl_drake.exploration import seds_conditions  # noqa: E402
-from dsrl_drake.plotting import (  # noqa: E402
+from dsrl_drake.core.config import load_yaml  # noqa: E402
+from dsrl_drake.demos.demonstrations import Demonstrations  # noqa: E402
+from dsrl_drake.learning.exploration import seds_conditions  # noqa: E402
+from dsrl_drake.learning.tasks import min_path_length  # noqa: E402
+from dsrl_drake.runs.protocols import run_protocol, write_json  # noqa: E402
+from dsrl_drake.viz.plots import (  # noqa: E402
     draw_walls,
     gaussian_ellipses,
     plot_run_policy,
     save_figure,
     streamlines,
 )
-from dsrl_drake.protocols import run_protocol, write_json  # noqa: E402
-from dsrl_drake.tasks import min_path_length  # noqa: E402
 
 DEMOS = Path(__file__).resolve().parent / "data" / "constrained_reaching_demos.npz"
 

@@ -16,8 +16,8 @@ from pathlib import Path
 
 from _cli import CONFIGS, Progress, parser
 
-from dsrl_drake.demo_stiffness import divergent_field_report
-from dsrl_drake.protocols import run_protocol, write_json
+from dsrl_drake.runs.protocols import run_protocol, write_json
+from dsrl_drake.runs.stiffness_report import divergent_field_report
 
 CONFIG = CONFIGS / "fig9_11_divergent_field.yaml"
 

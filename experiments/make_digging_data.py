@@ -36,8 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dsrl_drake.digging import load_digging_demos, save_digging_demos
-from dsrl_drake.models import GRAVEL_BOX_INNER, SHOVEL_BLADE_INNER, repo_root
+from dsrl_drake.plants.digging import load_digging_demos, save_digging_demos
 from dsrl_drake.scenarios.digging import (
     DEFAULT_CONFIG_PATH,
     Bed,
@@ -46,6 +45,7 @@ from dsrl_drake.scenarios.digging import (
     load_digging_config,
     settle_bed,
 )
+from dsrl_drake.scenarios.models import GRAVEL_BOX_INNER, SHOVEL_BLADE_INNER, package_root
 
 
 def bed_numbers(cfg, bed: Bed) -> dict:
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
 
     cfg = load_digging_config(args.config)
     out = Path(args.out)
-    out = out if out.is_absolute() else repo_root() / out
+    out = out if out.is_absolute() else package_root() / out
     summary: dict = {"config": args.config}
 
     # --------------------------------------------------------------- demos

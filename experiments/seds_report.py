@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dsrl_drake.demos import load_lasa
-from dsrl_drake.policy import GmrPolicy
-from dsrl_drake.seds import fit_seds, sym_max_eigenvalues
+from dsrl_drake.demos.demonstrations import load_lasa
+from dsrl_drake.policies.gmr import GmrPolicy
+from dsrl_drake.policies.seds import fit_seds, sym_max_eigenvalues
 
 METHODS = ("em", "seds-mse", "seds-likelihood")
 

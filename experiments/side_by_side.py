@@ -29,8 +29,18 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from _cli import CONFIGS, Progress  # noqa: E402
+from dsrl_drake.runs.learning import (  # noqa: E402
+    DemoSpec,
+    ExplorationSpec,
+    _load_demos,
+    build_sampler,
+    train,
+)
 
-from dsrl_drake.comparison import (  # noqa: E402
+from dsrl_drake.core.config import ConfigError, from_dict, load_yaml, to_dict  # noqa: E402
+from dsrl_drake.learning.pi2 import Pi2Config, Pi2Learner  # noqa: E402
+from dsrl_drake.learning.tasks import Task, via_distances  # noqa: E402
+from dsrl_drake.plants.comparison import (  # noqa: E402
     DmpFamily,
     GmrFamily,
     Perturbation,
@@ -42,12 +52,8 @@ from dsrl_drake.comparison import (  # noqa: E402
     task_for,
     with_constant_stiffness,
 )
-from dsrl_drake.config import ConfigError, from_dict, load_yaml, to_dict  # noqa: E402
-from dsrl_drake.dmp import Dmp, DmpProblem  # noqa: E402
-from dsrl_drake.pi2 import Pi2Config, Pi2Learner  # noqa: E402
-from dsrl_drake.protocols import write_json  # noqa: E402
-from dsrl_drake.runs import DemoSpec, ExplorationSpec, _load_demos, build_sampler, train  # noqa: E402
-from dsrl_drake.tasks import Task, via_distances  # noqa: E402
+from dsrl_drake.policies.dmp import Dmp, DmpProblem  # noqa: E402
+from dsrl_drake.runs.protocols import write_json  # noqa: E402
 
 CONFIG = CONFIGS / "side_by_side.yaml"
 SMOKE = CONFIGS / "side_by_side_smoke.yaml"
@@ -69,7 +75,7 @@ class DmpSpec:
 
 @dataclass
 class GmrSpec:
-    exploration: dict = field(default_factory=dict)   # dsrl_drake.runs.ExplorationSpec
+    exploration: dict = field(default_factory=dict)   # dsrl_drake.runs.learning.ExplorationSpec
     pi2: dict = field(default_factory=dict)
     closed_loop_anchor: float = 1.0
 
@@ -150,10 +156,10 @@ def load(path) -> SideBySideConfig:
 def fit_velocity_field(cfg: SideBySideConfig, demos):
     """The demonstrated velocity field (demo units, goal-centred): SEDS or EM."""
     if cfg.init == "seds":
-        from dsrl_drake.seds import fit_seds_demos
+        from dsrl_drake.policies.seds import fit_seds_demos
 
         return fit_seds_demos(demos, cfg.n_components, seed=cfg.fit_seed)
-    from dsrl_drake.policy import GmrPolicy
+    from dsrl_drake.policies.gmr import GmrPolicy
 
     return GmrPolicy.fit(demos, cfg.n_components, seed=cfg.fit_seed)
 
@@ -321,7 +327,7 @@ _STYLE = {"dmp": dict(color="tab:blue", lw=1.6), "gmr_open": dict(color="tab:ora
 def plot_paths(reports, path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    from dsrl_drake.plotting import save_figure
+    from dsrl_drake.viz.plots import save_figure
 
     ncol = max(len(r["_perts"]) for r in reports)
     fig, axes = plt.subplots(len(reports), ncol, figsize=(3.6 * ncol, 3.5 * len(reports)),
@@ -366,7 +372,7 @@ def plot_paths(reports, path: Path) -> None:
 def plot_curves(reports, path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    from dsrl_drake.plotting import save_figure
+    from dsrl_drake.viz.plots import save_figure
 
     fig, axes = plt.subplots(1, len(reports), figsize=(5 * len(reports), 3.6), squeeze=False)
     for ax, r in zip(axes[0], reports):

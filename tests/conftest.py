@@ -3,9 +3,9 @@ import os
 import numpy as np
 import pytest
 
-from dsrl_drake import viz
-from dsrl_drake.demos import load_lasa
-from dsrl_drake.policy import GmrPolicy
+from dsrl_drake.demos.demonstrations import load_lasa
+from dsrl_drake.policies.gmr import GmrPolicy
+from dsrl_drake.viz import meshcat_viz as viz
 
 #: CI=true turns a missing browser into a failure instead of a skip.
 IN_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")

@@ -1,4 +1,4 @@
-"""CartesianImpedanceController (Rey Sec. 6) and its numpy core ``dsrl_drake.cartesian``."""
+"""CartesianImpedanceController (Rey Sec. 6) and its numpy core ``dsrl_drake.plants.cartesian``."""
 
 import numpy as np
 import pytest
@@ -10,8 +10,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from scipy.spatial.transform import Rotation
 
-from dsrl_drake import cartesian as C
-from dsrl_drake.models import NOMINAL_Q, load_iiwa_shovel, make_control_plant
+from dsrl_drake.plants import cartesian as C
+from dsrl_drake.scenarios.models import NOMINAL_Q, load_iiwa_shovel, make_control_plant
 from dsrl_drake.systems.cartesian_impedance import OMEGA_DT_MAX, CartesianImpedanceController
 
 DT = 0.002  # plant time step of the closed-loop tests (s)

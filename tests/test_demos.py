@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from dsrl_drake.demos import LASA_SHAPES, Demonstrations, load_lasa
+from dsrl_drake.demos.demonstrations import LASA_SHAPES, Demonstrations, load_lasa
 
 
 def _demo(n_demos=2, n=5, d=2):

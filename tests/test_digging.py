@@ -9,13 +9,13 @@ import pickle
 import numpy as np
 import pytest
 
-from dsrl_drake import digging as D
-from dsrl_drake.config import ConfigError
-from dsrl_drake.demos import Demonstrations
-from dsrl_drake.models import SHOVEL_BLADE_INNER
-from dsrl_drake.policy import pack_theta
+from dsrl_drake.core.config import ConfigError
+from dsrl_drake.demos.demonstrations import Demonstrations
+from dsrl_drake.learning.tasks import Task, TrajectoryBatch, make_term
+from dsrl_drake.plants import digging as D
+from dsrl_drake.policies.gmr import pack_theta
 from dsrl_drake.scenarios import digging as S
-from dsrl_drake.tasks import Task, TrajectoryBatch, make_term
+from dsrl_drake.scenarios.models import SHOVEL_BLADE_INNER
 
 
 # ------------------------------------------------------------------ fixtures

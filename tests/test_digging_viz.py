@@ -13,12 +13,14 @@ import urllib.request
 import numpy as np
 import pytest
 
-from dsrl_drake import cli, cli_viz, viz
-from dsrl_drake.config import ConfigError, dump_yaml, load_yaml
-from dsrl_drake.demo_digging import demo_digging, demo_digging_config
-from dsrl_drake.replay import replay_run
-from dsrl_drake.runs import load_config, run_learning
+from dsrl_drake.cli import main as cli
+from dsrl_drake.cli import viz_commands as cli_viz
+from dsrl_drake.core.config import ConfigError, dump_yaml, load_yaml
+from dsrl_drake.runs.digging_demo import demo_digging, demo_digging_config
+from dsrl_drake.runs.learning import load_config, run_learning
+from dsrl_drake.runs.replay import replay_run
 from dsrl_drake.scenarios import digging as S
+from dsrl_drake.viz import meshcat_viz as viz
 
 # Screenshot of the smoke replay (800 x 600, swiftshader WebGL) vs an empty page with
 # the same camera, measured here: 7.8 % of the pixels changed, mean |diff| 6.1 levels
@@ -249,11 +251,11 @@ def test_demo_digging_config_uses_the_shipped_scene_with_two_beds():
 def test_demo_command_digging_step_and_no_digging(monkeypatch, tmp_path, capsys, flag,
                                                   digging, nshape_policy):
     """Wiring of ``dsrl demo`` (the steps themselves are tested on their own)."""
-    import dsrl_drake.demo_digging as dd
-    import dsrl_drake.demo_stiffness as ds
-    import dsrl_drake.plotting as plotting
-    import dsrl_drake.runs as runs
-    from dsrl_drake.policy import GmrPolicy
+    import dsrl_drake.runs.digging_demo as dd
+    import dsrl_drake.runs.learning as runs
+    import dsrl_drake.runs.stiffness_report as ds
+    import dsrl_drake.viz.plots as plotting
+    from dsrl_drake.policies.gmr import GmrPolicy
 
     called = {}
 

@@ -7,7 +7,7 @@ import pytest
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource
 
-from dsrl_drake.impedance import divergent_force, half_plane_force
+from dsrl_drake.plants.point_mass import divergent_force, half_plane_force
 from dsrl_drake.systems.disturbances import DivergentForceField, HalfPlaneForce, ViscousDamping
 
 PATH = np.array([[-40.0, -40.0], [-20.0, 0.0], [0.0, 0.0]])

@@ -5,7 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from dsrl_drake.dmp import (
+from dsrl_drake.learning.exploration import DiagonalNoise
+from dsrl_drake.learning.pi2 import Pi2Config, Pi2Learner, RolloutResult, cost_weights
+from dsrl_drake.learning.tasks import Task, TrajectoryBatch, make_term
+from dsrl_drake.policies.dmp import (
     DEFAULT_ALPHA_S,
     Dmp,
     DmpControl,
@@ -18,10 +21,7 @@ from dsrl_drake.dmp import (
     minimum_jerk,
     variable_gain_pd_torque,
 )
-from dsrl_drake.exploration import DiagonalNoise
-from dsrl_drake.pi2 import Pi2Config, Pi2Learner, RolloutResult, cost_weights
-from dsrl_drake.runs import train
-from dsrl_drake.tasks import Task, TrajectoryBatch, make_term
+from dsrl_drake.runs.learning import train
 
 Q0 = [0.0, 0.3, 2.0]
 G = [-0.6, 0.8, 1.4]

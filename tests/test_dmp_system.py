@@ -6,7 +6,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from dsrl_drake.dmp import Dmp
+from dsrl_drake.policies.dmp import Dmp
 from dsrl_drake.systems.dmp import DmpSystem
 
 

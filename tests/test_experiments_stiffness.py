@@ -15,18 +15,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dsrl_drake.config import load_yaml
-from dsrl_drake.demo_stiffness import (
+from dsrl_drake.core.config import load_yaml
+from dsrl_drake.learning.tasks import StiffnessCost, TrajectoryBatch, via_distances
+from dsrl_drake.plants.point_mass import HalfPlaneSpec, nearest_point_on_polyline
+from dsrl_drake.policies.gmr import rollout
+from dsrl_drake.runs.learning import build_problem, evaluate, load_config
+from dsrl_drake.runs.protocols import run_protocol
+from dsrl_drake.runs.stiffness_report import (
     CONFIGS,
     demo_divergent_field,
     field_normal_stiffness,
     stiffness_inside_outside,
 )
-from dsrl_drake.impedance import HalfPlaneSpec, nearest_point_on_polyline
-from dsrl_drake.policy import rollout
-from dsrl_drake.protocols import run_protocol
-from dsrl_drake.runs import build_problem, evaluate, load_config
-from dsrl_drake.tasks import StiffnessCost, TrajectoryBatch, via_distances
 
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 FIG9 = CONFIGS / "fig9_11_divergent_field.yaml"

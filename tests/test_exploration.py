@@ -1,4 +1,4 @@
-"""Tests for dsrl_drake.exploration (Rey Sec. 4.1-4.2)."""
+"""Tests for dsrl_drake.learning.exploration (Rey Sec. 4.1-4.2)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from dsrl_drake.exploration import (
+from dsrl_drake.learning.exploration import (
     DiagonalNoise,
     NoiseSampler,
     StableNoise,
@@ -17,8 +17,8 @@ from dsrl_drake.exploration import (
     velocity_noise_norm,
     velocity_noise_norm_map,
 )
-from dsrl_drake.pi2 import Pi2Config, Pi2Learner
-from dsrl_drake.policy import GmrPolicy, unpack_theta
+from dsrl_drake.learning.pi2 import Pi2Config, Pi2Learner
+from dsrl_drake.policies.gmr import GmrPolicy, unpack_theta
 
 
 # ----------------------------------------------------------------------------- helpers

@@ -7,8 +7,8 @@ import pytest
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
+from dsrl_drake.policies.synthetic import random_gmr_policy
 from dsrl_drake.systems import GmrPolicySystem, output_port_name
-from dsrl_drake.testing import random_gmr_policy
 
 
 def make_policy(rng, **kw):

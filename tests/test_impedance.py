@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dsrl_drake.impedance import (
+from dsrl_drake.plants.point_mass import (
     DivergentFieldSpec,
     HalfPlaneSpec,
     PointMassConfig,
@@ -22,7 +22,7 @@ from dsrl_drake.impedance import (
     simulate_impedance,
     stiffness_mode_of,
 )
-from dsrl_drake.policy import GmrPolicy
+from dsrl_drake.policies.gmr import GmrPolicy
 
 # ----------------------------------------------------------------- impedance law
 
@@ -224,7 +224,7 @@ def test_simulate_impedance_equals_step_by_step_loop(nshape_demos, stiffness, rn
             np.testing.assert_allclose(tb.x[r, s], xs, rtol=0, atol=1e-9)
             np.testing.assert_allclose(tb.stiffness[r, s], ss, rtol=0, atol=1e-9)
     # the reference ignores the plant: it is the kinematic rollout (Rey Eq. (32))
-    from dsrl_drake.policy import rollout
+    from dsrl_drake.policies.gmr import rollout
     ref = rollout(policy, x0s[None], cfg.dt, cfg.n_steps, thetas=thetas[:, None])
     np.testing.assert_allclose(tb.extras["x_ref"], ref, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(tb.policy_states, tb.extras["x_ref"][:, :, :-1])
@@ -263,7 +263,7 @@ def test_expand_situations_is_start_major():
 
 
 def test_config_from_yaml_dict():
-    from dsrl_drake.config import from_dict, to_dict
+    from dsrl_drake.core.config import from_dict, to_dict
 
     cfg = from_dict(PointMassConfig, {
         "dt": 0.01, "n_steps": 100, "mass": 0.1, "stiffness_mode": "diagonal",

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dsrl_drake.dmp import Dmp, DmpProblem, GainCost, TimedViaPointCost
-from dsrl_drake.runs import train
+from dsrl_drake.learning.tasks import Task
+from dsrl_drake.policies.dmp import Dmp, DmpProblem, GainCost, TimedViaPointCost
+from dsrl_drake.runs.learning import train
 from dsrl_drake.scenarios.joint_pd import (
     DrakeJointPdBackend,
     JointPdConfig,
@@ -18,7 +19,6 @@ from dsrl_drake.scenarios.joint_pd import (
     make_robot_plant,
     simulate_joint_pd,
 )
-from dsrl_drake.tasks import Task
 
 Q0 = [0.0, 0.3, 2.0]
 G = [-0.6, 0.8, 1.4]

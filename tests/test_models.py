@@ -12,8 +12,8 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import DiagramBuilder
 
-from dsrl_drake import models
-from dsrl_drake.cartesian import planar_pose
+from dsrl_drake.plants.cartesian import planar_pose
+from dsrl_drake.scenarios import models
 
 PI = math.pi
 DRAKE = "{http://drake.mit.edu}"
@@ -231,7 +231,7 @@ def test_control_plant_and_package_paths():
     parser = Parser(MultibodyPlant(0.0))
     models.add_package_paths(parser)
     models.add_package_paths(parser)  # idempotent
-    assert parser.package_map().GetPath(models.PACKAGE_NAME) == str(models.repo_root())
+    assert parser.package_map().GetPath(models.PACKAGE_NAME) == str(models.package_root())
     # A weld pose that keeps the tool level at the nominal pose (documented in the dmd).
     X = RigidTransform(RollPitchYaw(0, PI, 0), np.zeros(3))
     np.testing.assert_allclose(

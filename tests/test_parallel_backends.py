@@ -15,8 +15,9 @@ import pickle
 import numpy as np
 import pytest
 
-from dsrl_drake.impedance import HalfPlaneSpec, PointMassConfig, Situation
-from dsrl_drake.policy import GmrPolicy
+from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.plants.point_mass import HalfPlaneSpec, PointMassConfig, Situation
+from dsrl_drake.policies.gmr import GmrPolicy
 from dsrl_drake.rollouts import _testing as T
 from dsrl_drake.rollouts.base import RolloutBackend
 from dsrl_drake.rollouts.parallel import (
@@ -27,7 +28,6 @@ from dsrl_drake.rollouts.parallel import (
     reference_spec,
     spec_for,
 )
-from dsrl_drake.tasks import TrajectoryBatch
 
 N_ROLLOUTS = 7  # odd: uneven chunks
 SEEDS = np.arange(100, 100 + N_ROLLOUTS)

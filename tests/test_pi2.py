@@ -1,4 +1,4 @@
-"""Tests for dsrl_drake.pi2 (Rey Alg. 1, Buchli Table 1)."""
+"""Tests for dsrl_drake.learning.pi2 (Rey Alg. 1, Buchli Table 1)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import dsrl_drake.pi2 as pi2mod
-from dsrl_drake.exploration import DiagonalNoise, homogeneous_variances
-from dsrl_drake.pi2 import (
+import dsrl_drake.learning.pi2 as pi2mod
+from dsrl_drake.learning.exploration import DiagonalNoise, homogeneous_variances
+from dsrl_drake.learning.pi2 import (
     Pi2Config,
     Pi2Learner,
     RolloutResult,
@@ -23,7 +23,7 @@ from dsrl_drake.pi2 import (
     projection_matrix,
     weights_entropy,
 )
-from dsrl_drake.policy import GmrPolicy, rollout
+from dsrl_drake.policies.gmr import GmrPolicy, rollout
 
 
 # ----------------------------------------------------------------------------- helpers

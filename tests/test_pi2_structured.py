@@ -3,8 +3,13 @@
 import numpy as np
 import pytest
 
-from dsrl_drake.exploration import DiagonalNoise
-from dsrl_drake.pi2 import GmrControlModel, Pi2Learner, RolloutResult, policy_basis_activation
+from dsrl_drake.learning.exploration import DiagonalNoise
+from dsrl_drake.learning.pi2 import (
+    GmrControlModel,
+    Pi2Learner,
+    RolloutResult,
+    policy_basis_activation,
+)
 
 
 @pytest.fixture

@@ -7,14 +7,14 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import PrismaticJoint
 
-from dsrl_drake.impedance import (
+from dsrl_drake.plants.point_mass import (
     DivergentFieldSpec,
     HalfPlaneSpec,
     PointMassConfig,
     Situation,
     simulate_impedance,
 )
-from dsrl_drake.policy import GmrPolicy, rollout
+from dsrl_drake.policies.gmr import GmrPolicy, rollout
 from dsrl_drake.scenarios.point_mass import (
     DrakePointMassBackend,
     NumpyPointMassBackend,

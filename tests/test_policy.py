@@ -3,8 +3,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dsrl_drake.demos import Demonstrations
-from dsrl_drake.policy import GmrPolicy, pack_theta, rollout, unpack_theta
+from dsrl_drake.demos.demonstrations import Demonstrations
+from dsrl_drake.policies.gmr import GmrPolicy, pack_theta, rollout, unpack_theta
 
 
 def test_attributes_and_shapes(nshape_policy):

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dsrl_drake.policy import rollout
+from dsrl_drake.policies.gmr import rollout
+from dsrl_drake.policies.synthetic import random_gmr_policy
 from dsrl_drake.scenarios import ReferenceDiagram, build_reference_diagram, simulate_reference
-from dsrl_drake.testing import random_gmr_policy
 
 
 def make_policy(rng, **kw):

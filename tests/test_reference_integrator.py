@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from dsrl_drake.policy import GmrPolicy
+from dsrl_drake.policies.gmr import GmrPolicy
 from dsrl_drake.systems import ReferenceIntegrator
 
 

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dsrl_drake.config import ConfigError
-from dsrl_drake.runs import build_problem, load_config, run_learning
+from dsrl_drake.core.config import ConfigError
+from dsrl_drake.runs.learning import build_problem, load_config, run_learning
 
 
 def small_config(**over):
@@ -79,7 +79,7 @@ def test_resume_gives_identical_theta(tmp_path):
     run_learning(resume=part)
     with np.load(full / "policy_final.npz") as a, np.load(part / "policy_final.npz") as b:
         np.testing.assert_array_equal(a["theta"], b["theta"])
-    from dsrl_drake.runs import load_thetas
+    from dsrl_drake.runs.learning import load_thetas
 
     ta, tb = load_thetas(full), load_thetas(part)
     assert ta.shape == (7, tb.shape[1])  # initial + 6 updates
@@ -98,7 +98,7 @@ def test_killed_process_resumes_identically(tmp_path):
     cfg["scenario"] = {"dt": 0.02, "n_steps": 300}
     path = tmp_path / "cfg.yaml"
     path.write_text(yaml.safe_dump(cfg))
-    dsrl = [sys.executable, "-m", "dsrl_drake.cli"]
+    dsrl = [sys.executable, "-m", "dsrl_drake.cli.main"]
     run = tmp_path / "killed"
     proc = subprocess.Popen(dsrl + ["learn", str(path), "--out", str(run)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -117,7 +117,7 @@ def test_killed_process_resumes_identically(tmp_path):
     ref = run_learning(cfg, out=tmp_path / "ref")
     with np.load(ref / "policy_final.npz") as a, np.load(run / "policy_final.npz") as b:
         np.testing.assert_array_equal(a["theta"], b["theta"])
-    from dsrl_drake.runs import load_thetas
+    from dsrl_drake.runs.learning import load_thetas
 
     np.testing.assert_array_equal(load_thetas(ref), load_thetas(run))
 
@@ -154,11 +154,11 @@ def test_cli_learn_smoke(tmp_path):
 
     path = tmp_path / "c.yaml"
     path.write_text(yaml.safe_dump(small_config(n_updates=2)))
-    out = subprocess.run([sys.executable, "-m", "dsrl_drake.cli", "learn", str(path), "--out",
+    out = subprocess.run([sys.executable, "-m", "dsrl_drake.cli.main", "learn", str(path), "--out",
                           str(tmp_path / "r")], capture_output=True, text=True, check=True)
     assert "run directory" in out.stdout
     assert Path(tmp_path / "r" / "summary.json").is_file()
-    bad = subprocess.run([sys.executable, "-m", "dsrl_drake.cli", "learn", str(tmp_path / "no")],
+    bad = subprocess.run([sys.executable, "-m", "dsrl_drake.cli.main", "learn", str(tmp_path / "no")],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "config file not found" in bad.stderr
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from test_experiments import EXP, load
 
-from dsrl_drake.config import ConfigError, load_yaml
-from dsrl_drake.runs import (
+from dsrl_drake.core.config import ConfigError, load_yaml
+from dsrl_drake.runs.learning import (
     build_problem,
     digging_config,
     evaluate_on_beds,

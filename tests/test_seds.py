@@ -1,11 +1,11 @@
-"""Tests for dsrl_drake.seds (SEDS: stable GMR fitted under the SEDS conditions)."""
+"""Tests for dsrl_drake.policies.seds (SEDS: stable GMR fitted under the SEDS conditions)."""
 
 import numpy as np
 import pytest
 
-from dsrl_drake import seds
-from dsrl_drake.demos import load_lasa
-from dsrl_drake.seds import (
+from dsrl_drake.demos.demonstrations import load_lasa
+from dsrl_drake.policies import seds
+from dsrl_drake.policies.seds import (
     SedsResult,
     check_seds_conditions,
     fit_seds,
@@ -110,7 +110,7 @@ def test_grid_starts_converge_to_goal(fit, demos):
 
 
 def test_mse_comparable_to_em(fit, demos):
-    from dsrl_drake.policy import GmrPolicy
+    from dsrl_drake.policies.gmr import GmrPolicy
 
     em = GmrPolicy.fit(demos, K, seed=3)
     em_mse = _mse(lambda x: em.velocity(x - demos.goal), demos)
@@ -178,7 +178,7 @@ def test_restarts_keep_the_best(demos):
 
 
 def test_fit_seds_demos_returns_goal_centred_policy(demos):
-    from dsrl_drake.policy import GmrPolicy
+    from dsrl_drake.policies.gmr import GmrPolicy
 
     sub = demos.subset([0, 1])
     pol = fit_seds_demos(sub, 2, seed=0, max_iter=100)

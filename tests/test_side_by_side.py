@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dsrl_drake.comparison import (
+from dsrl_drake.core.config import ConfigError, load_yaml
+from dsrl_drake.learning.tasks import Task
+from dsrl_drake.plants.comparison import (
     DmpFamily,
     GmrFamily,
     GoalShift,
@@ -23,11 +25,9 @@ from dsrl_drake.comparison import (
     task_for,
     with_constant_stiffness,
 )
-from dsrl_drake.config import ConfigError, load_yaml
-from dsrl_drake.dmp import Dmp
-from dsrl_drake.impedance import PointMassConfig, simulate_impedance
-from dsrl_drake.policy import GmrPolicy
-from dsrl_drake.tasks import Task
+from dsrl_drake.plants.point_mass import PointMassConfig, simulate_impedance
+from dsrl_drake.policies.dmp import Dmp
+from dsrl_drake.policies.gmr import GmrPolicy
 
 EXP = Path(__file__).resolve().parents[1] / "experiments"
 K_DS = 1.5            # 1/s: the linear DS v = -K_DS x of the hand-checkable cases
@@ -313,7 +313,7 @@ def _cfg(mutate):
     mod = load_script()
     data = load_yaml(mod.SMOKE)
     mutate(data)
-    from dsrl_drake.config import from_dict
+    from dsrl_drake.core.config import from_dict
 
     return from_dict(mod.SideBySideConfig, data, "config")
 

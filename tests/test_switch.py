@@ -10,14 +10,14 @@ import pytest
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
-from dsrl_drake.models import models_dir
-from dsrl_drake.switch_door import (
+from dsrl_drake.learning.tasks import Task, TrajectoryBatch
+from dsrl_drake.scenarios.models import models_dir
+from dsrl_drake.scenarios.switch_door import (
     SwitchFlippedCost,
     detent_energy,
     detent_torque,
     regularized_coulomb,
 )
-from dsrl_drake.tasks import Task, TrajectoryBatch
 
 EXP = Path(__file__).resolve().parents[1] / "experiments"
 
@@ -142,7 +142,7 @@ def test_experiment_smoke(exp, tmp_path):
 
 def test_detent_and_hinge_friction_systems():
     """DetentTorque / HingeFriction (LeafSystems): ports, torque at v_index only."""
-    from dsrl_drake.switch_door import (
+    from dsrl_drake.scenarios.switch_door import (
         DetentTorque,
         HingeFriction,
         detent_torque,

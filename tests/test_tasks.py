@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from dsrl_drake.tasks import (
+from dsrl_drake.learning.tasks import (
     AccelerationCost,
     BoxObstacle,
     GoalCost,
@@ -95,7 +95,7 @@ def test_config_errors_are_clear():
 
 
 def test_min_path_length_around_a_wall():
-    from dsrl_drake.tasks import min_path_length
+    from dsrl_drake.learning.tasks import min_path_length
 
     # free space: straight line
     assert min_path_length([0, 0], [3, 4], []) == pytest.approx(5.0)

@@ -7,7 +7,7 @@ import pytest
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from dsrl_drake.impedance import impedance_force
+from dsrl_drake.plants.point_mass import impedance_force
 from dsrl_drake.systems.impedance import VariableImpedanceController
 
 

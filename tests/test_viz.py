@@ -11,8 +11,9 @@ import urllib.request
 import numpy as np
 import pytest
 
-from dsrl_drake import cli_viz, viz
-from dsrl_drake.replay import (
+from dsrl_drake.cli import viz_commands as cli_viz
+from dsrl_drake.runs.learning import run_learning
+from dsrl_drake.runs.replay import (
     THETAS_FILE,
     available_thetas,
     read_thetas,
@@ -20,7 +21,7 @@ from dsrl_drake.replay import (
     replay_run,
     theta_of_update,
 )
-from dsrl_drake.runs import run_learning
+from dsrl_drake.viz import meshcat_viz as viz
 
 # Screenshot comparison (800 x 600 viewport; a pixel "changed" if some channel differs by
 # more than 32/255). Measured here (Chromium 156, swiftshader WebGL): iiwa scene vs empty

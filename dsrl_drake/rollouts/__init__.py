@@ -7,9 +7,9 @@ and give the same trajectories for the same inputs, whatever the worker count:
 from a picklable :class:`BackendSpec`).
 """
 
-from .base import RolloutBackend
-from .numpy_backend import NumpyReferenceBackend
-from .parallel import BackendSpec, ProcessPoolBackend, spec_for
+from dsrl_drake.rollouts.base import RolloutBackend
+from dsrl_drake.rollouts.numpy_backend import NumpyReferenceBackend
+from dsrl_drake.rollouts.parallel import BackendSpec, ProcessPoolBackend, spec_for
 
 __all__ = ["BackendSpec", "NumpyReferenceBackend", "ProcessPoolBackend", "RolloutBackend",
            "spec_for"]
@@ -17,11 +17,7 @@ __all__ = ["BackendSpec", "NumpyReferenceBackend", "ProcessPoolBackend", "Rollou
 
 def __getattr__(name):  # RayBackend imports ray lazily
     if name == "RayBackend":
-        from .ray_backend import RayBackend
+        from dsrl_drake.rollouts.ray_backend import RayBackend
 
         return RayBackend
-    if name == "DrakeReferenceBackend":
-        from .drake_backend import DrakeReferenceBackend
-
-        return DrakeReferenceBackend
     raise AttributeError(name)

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from ..tasks import TrajectoryBatch
-from .parallel import BackendSpec
+from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.rollouts.parallel import BackendSpec
 
 DIE, DIE_ONCE, RAISE, RAISE_ONCE, DIVERGE = 666.0, 444.0, 777.0, 333.0, 555.0
 

@@ -6,7 +6,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ..tasks import TrajectoryBatch
+from dsrl_drake.learning.tasks import TrajectoryBatch
 
 
 @runtime_checkable
@@ -30,8 +30,8 @@ class ReferenceBackendBase:
     """Shared validation of the reference-scenario backends (numpy and Drake)."""
 
     def __init__(self, policy, starts, dt: float, n_steps: int):
-        from .._checks import as_float_array, check_int, check_positive
-        from ..policy import GmrPolicy
+        from dsrl_drake.core.checks import as_float_array, check_int, check_positive
+        from dsrl_drake.policies.gmr import GmrPolicy
 
         if not isinstance(policy, GmrPolicy):
             raise TypeError(f"policy must be a GmrPolicy, got {type(policy).__name__}")

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..policy import GmrPolicy, rollout
-from ..tasks import TrajectoryBatch
-from .base import ReferenceBackendBase, check_thetas
+from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.policies.gmr import GmrPolicy, rollout
+from dsrl_drake.rollouts.base import ReferenceBackendBase, check_thetas
 
 
 class NumpyReferenceBackend(ReferenceBackendBase):

@@ -6,7 +6,7 @@ plain data (policy arrays, frozen config dataclasses, start states) -- once per
 worker; each worker builds its backend from it once (``spec.build()``, ~60 ms
 for an iiwa diagram) and keeps it for its whole life, so a rollout costs only a
 Context reset. Per run, only thetas, seeds and rollout indices go out and
-:class:`~dsrl_drake.tasks.TrajectoryBatch` pieces come back.
+:class:`~dsrl_drake.learning.tasks.TrajectoryBatch` pieces come back.
 
 Results do not depend on the worker count or on chunking: the backends are
 deterministic given theta and seed (rollout ``r``'s randomness may come only
@@ -65,9 +65,9 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import check_int
-from ..tasks import TrajectoryBatch
-from .base import RolloutBackend, check_thetas
+from dsrl_drake.core.checks import check_int
+from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.rollouts.base import RolloutBackend, check_thetas
 
 __all__ = [
     "BackendSpec",
@@ -182,7 +182,7 @@ class BackendSpec:
 
 # ------------------------------------------------------------------ factories
 def _as_policy(policy: Any):
-    from ..policy import GmrPolicy
+    from dsrl_drake.policies.gmr import GmrPolicy
 
     if isinstance(policy, GmrPolicy):
         return policy
@@ -215,9 +215,9 @@ def build_point_mass_backend(policy: Any, cfg: Any = None, starts: Any = None,
     if starts is None:
         raise ValueError("starts is required")
     if _check_kind(kind) == "drake":
-        from ..scenarios.point_mass import DrakePointMassBackend as cls
+        from dsrl_drake.scenarios.point_mass import DrakePointMassBackend as cls
     else:
-        from ..scenarios.point_mass import NumpyPointMassBackend as cls
+        from dsrl_drake.scenarios.point_mass import NumpyPointMassBackend as cls
     return cls(_as_policy(policy), cfg, starts, situations)
 
 
@@ -231,7 +231,7 @@ def build_reference_backend(policy: Any, starts: Any, dt: float, n_steps: int,
     starts : array (S, n_integrated)
     dt, n_steps : float, int
     kind : {"drake", "numpy"}
-        :class:`~dsrl_drake.rollouts.drake_backend.DrakeReferenceBackend` or
+        :class:`~dsrl_drake.scenarios.reference_backend.DrakeReferenceBackend` or
         :class:`~dsrl_drake.rollouts.numpy_backend.NumpyReferenceBackend`.
     obstacle : BoxObstacle or BoxWalls, optional
         Numpy backend only.
@@ -240,10 +240,10 @@ def build_reference_backend(policy: Any, starts: Any, dt: float, n_steps: int,
     if _check_kind(kind) == "drake":
         if obstacle is not None:
             raise ValueError("the Drake reference backend does not model obstacles")
-        from .drake_backend import DrakeReferenceBackend
+        from dsrl_drake.scenarios.reference_backend import DrakeReferenceBackend
 
         return DrakeReferenceBackend(policy, starts, dt, n_steps)
-    from .numpy_backend import NumpyReferenceBackend
+    from dsrl_drake.rollouts.numpy_backend import NumpyReferenceBackend
 
     return NumpyReferenceBackend(policy, starts, dt, n_steps, obstacle=obstacle)
 
@@ -253,8 +253,8 @@ def point_mass_spec(policy: Any, cfg: Any = None, starts: Any = None,
     """A :class:`BackendSpec` of the point-mass scenario (same arguments as its backends).
 
     The policy travels as ``policy.to_arrays()``; ``cfg`` (a frozen
-    :class:`~dsrl_drake.impedance.PointMassConfig`) and the
-    :class:`~dsrl_drake.impedance.Situation` list pickle as they are.
+    :class:`~dsrl_drake.plants.point_mass.PointMassConfig`) and the
+    :class:`~dsrl_drake.plants.point_mass.Situation` list pickle as they are.
     """
     pol = _as_policy(policy)
     if starts is None:
@@ -281,11 +281,11 @@ def spec_for(backend: Any) -> BackendSpec:
 
     Knows :class:`~dsrl_drake.scenarios.point_mass.DrakePointMassBackend`,
     :class:`~dsrl_drake.scenarios.point_mass.NumpyPointMassBackend`,
-    :class:`~dsrl_drake.rollouts.drake_backend.DrakeReferenceBackend` and
+    :class:`~dsrl_drake.scenarios.reference_backend.DrakeReferenceBackend` and
     :class:`~dsrl_drake.rollouts.numpy_backend.NumpyReferenceBackend`.
     """
-    from .drake_backend import DrakeReferenceBackend
-    from .numpy_backend import NumpyReferenceBackend
+    from dsrl_drake.rollouts.numpy_backend import NumpyReferenceBackend
+    from dsrl_drake.scenarios.reference_backend import DrakeReferenceBackend
 
     if isinstance(backend, DrakeReferenceBackend):
         return reference_spec(backend.policy, backend.starts, backend.dt, backend.n_steps,
@@ -295,7 +295,7 @@ def spec_for(backend: Any) -> BackendSpec:
                               kind="numpy", obstacle=backend.obstacle)
     mod = type(backend).__module__
     if mod.endswith("scenarios.point_mass"):
-        from ..scenarios.point_mass import DrakePointMassBackend, NumpyPointMassBackend
+        from dsrl_drake.scenarios.point_mass import DrakePointMassBackend, NumpyPointMassBackend
 
         if isinstance(backend, (DrakePointMassBackend, NumpyPointMassBackend)):
             kind = "drake" if isinstance(backend, DrakePointMassBackend) else "numpy"

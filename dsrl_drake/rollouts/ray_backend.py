@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import check_int
-from ..tasks import TrajectoryBatch
-from .parallel import (
+from dsrl_drake.core.checks import check_int
+from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.rollouts.parallel import (
     BackendSpec,
     ChunkedBackend,
     ChunkResult,

@@ -9,6 +9,10 @@ state, and which loggers give the trajectory the task needs.
 - ``joint_pd``: DMP + variable-gain PD on the 3-DOF arm or the iiwa (Buchli).
 """
 
-from .reference_2d import ReferenceDiagram, build_reference_diagram, simulate_reference
+from dsrl_drake.scenarios.reference_2d import (
+    ReferenceDiagram,
+    build_reference_diagram,
+    simulate_reference,
+)
 
 __all__ = ["ReferenceDiagram", "build_reference_diagram", "simulate_reference"]

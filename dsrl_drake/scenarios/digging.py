@@ -145,12 +145,15 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, Context, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
-from .. import cartesian as C
-from .._checks import as_float_array, check_int
-from ..cartesian import CartesianImpedanceGains
-from ..config import ConfigError, from_dict, load_yaml, to_dict
-from ..digging import GRAVITY, ScoopParams, digging_task, level_fill_weight
-from ..models import (
+from dsrl_drake.core.checks import as_float_array, check_int
+from dsrl_drake.core.config import ConfigError, from_dict, load_yaml, to_dict
+from dsrl_drake.learning.tasks import Task, TrajectoryBatch
+from dsrl_drake.plants import cartesian as C
+from dsrl_drake.plants.cartesian import CartesianImpedanceGains
+from dsrl_drake.plants.digging import GRAVITY, ScoopParams, digging_task, level_fill_weight
+from dsrl_drake.policies.gmr import GmrPolicy
+from dsrl_drake.rollouts.base import check_thetas
+from dsrl_drake.scenarios.models import (
     GRAVEL_BOX_INNER,
     GRAVEL_BOX_POSITION,
     NOMINAL_Q,
@@ -159,14 +162,11 @@ from ..models import (
     diagrams_dir,
     load_iiwa_shovel,
     make_control_plant,
-    repo_root,
+    package_root,
 )
-from ..policy import GmrPolicy
-from ..rollouts.base import check_thetas
-from ..systems.cartesian_impedance import CartesianImpedanceController
-from ..systems.gmr_policy import GmrPolicySystem
-from ..systems.reference_integrator import ReferenceIntegrator
-from ..tasks import Task, TrajectoryBatch
+from dsrl_drake.systems.cartesian_impedance import CartesianImpedanceController
+from dsrl_drake.systems.gmr_policy import GmrPolicySystem
+from dsrl_drake.systems.reference_integrator import ReferenceIntegrator
 
 __all__ = [
     "DEFAULT_CONFIG_PATH",
@@ -327,7 +327,7 @@ class GravelConfig:
 
 @dataclass
 class ControllerConfig:
-    """Cartesian impedance gains (:class:`~dsrl_drake.cartesian.CartesianImpedanceGains`).
+    """Cartesian impedance gains (:class:`~dsrl_drake.plants.cartesian.CartesianImpedanceGains`).
 
     ``s_min``/``s_max`` are the stiffness bounds (N/m) the applied stiffness is
     clamped to. ``cap_at_time_step``: cap the modal frequencies at ``0.4 / dt`` (the
@@ -368,7 +368,7 @@ class EpisodeConfig:
         World ``[x1, x2, phi]`` of the goal (the end of the scoop, lifted out).
     target_payload : float or None
         ``W_target`` (N); None: the level-fill weight of the blade
-        (:func:`~dsrl_drake.digging.level_fill_weight` of the blade's inner size and
+        (:func:`~dsrl_drake.plants.digging.level_fill_weight` of the blade's inner size and
         ``gravel.bulk_density``).
     payload_window : float
         Final time window averaged for the payload reading (s).
@@ -391,17 +391,17 @@ class EpisodeConfig:
 
 @dataclass
 class TeacherConfig:
-    """The scripted teacher (:mod:`dsrl_drake.digging`): base scoop, stated variation.
+    """The scripted teacher (:mod:`dsrl_drake.plants.digging`): base scoop, stated variation.
 
     The fields ``entry_x`` ... ``approach`` are the base
-    :class:`~dsrl_drake.digging.ScoopParams`; ``variation`` maps some of them to the
+    :class:`~dsrl_drake.plants.digging.ScoopParams`; ``variation`` maps some of them to the
     half-width of a uniform draw per demo (``teacher_params``), with ``seed``.
     ``dt`` is the teacher's sample period, ``n_samples`` the samples per demo.
     """
 
     n_demos: int = 5
     seed: int = 0
-    # defaults: the base scoop of dsrl_drake.digging (one source of the numbers)
+    # defaults: the base scoop of dsrl_drake.plants.digging (one source of the numbers)
     entry_x: float = ScoopParams.entry_x
     depth: float = ScoopParams.depth
     angle: float = ScoopParams.angle
@@ -417,20 +417,20 @@ class TeacherConfig:
     n_samples: int = 400
 
     def scoop_params(self):
-        """The base :class:`~dsrl_drake.digging.ScoopParams`."""
+        """The base :class:`~dsrl_drake.plants.digging.ScoopParams`."""
         names = [f.name for f in dataclasses.fields(ScoopParams)]
         return ScoopParams(**{n: getattr(self, n) for n in names})
 
     def params(self) -> list:
-        """The ``n_demos`` drawn :class:`~dsrl_drake.digging.ScoopParams`."""
-        from ..digging import teacher_params
+        """The ``n_demos`` drawn :class:`~dsrl_drake.plants.digging.ScoopParams`."""
+        from dsrl_drake.plants.digging import teacher_params
 
         return teacher_params(self.n_demos, seed=self.seed, base=self.scoop_params(),
                               variation=self.variation)
 
     def demos(self, start: Sequence[float], goal: Sequence[float]):
         """The goal-centred demonstrations (``teacher_demos``)."""
-        from ..digging import teacher_demos
+        from dsrl_drake.plants.digging import teacher_demos
 
         return teacher_demos(self.params(), start, goal, dt=self.dt, n_samples=self.n_samples)
 
@@ -501,7 +501,7 @@ class DiggingConfig:
         return max(1, int(round(self.episode.payload_window / self.plant.time_step)))
 
     def task(self, empty_weight: float | None = None) -> Task:
-        """The cost of Rey Eq. (35) for this scene (:func:`dsrl_drake.digging.digging_task`)."""
+        """The cost of Rey Eq. (35) for this scene (:func:`dsrl_drake.plants.digging.digging_task`)."""
         e = self.episode
         return digging_task(self.target_payload, window=self.payload_window_steps,
                             empty_weight=empty_weight, w_gravel=e.w_gravel, w_goal=e.w_goal,
@@ -514,7 +514,7 @@ class DiggingConfig:
     def resolve(self, path: str) -> Path:
         """A config path (repository-relative or absolute) as an absolute path."""
         p = Path(path)
-        return p if p.is_absolute() else repo_root() / p
+        return p if p.is_absolute() else package_root() / p
 
     def validate(self) -> "DiggingConfig":
         """Check values (``ConfigError`` naming the key); returns self."""
@@ -592,7 +592,7 @@ def load_digging_config(source: DiggingConfig | Mapping[str, Any] | str | os.Pat
     """A validated :class:`DiggingConfig` from a config, a mapping or a YAML file.
 
     YAML files are read with ``pydrake.common.yaml.yaml_load_typed`` (unknown keys and
-    wrong types raise :class:`~dsrl_drake.config.ConfigError` naming them); a mapping
+    wrong types raise :class:`~dsrl_drake.core.config.ConfigError` naming them); a mapping
     goes through the same loader. Default: :data:`DEFAULT_CONFIG_PATH`.
     """
     import yaml
@@ -628,8 +628,8 @@ def initial_policy(cfg: DiggingConfig | Mapping | str | None = None,
     default_stiffness=s0, seed=cfg.policy.em_seed)`` on the goal-centred demos
     (default: ``cfg.demos``); ``s0`` defaults to ``cfg.policy.default_stiffness``.
     """
-    from ..demos import Demonstrations
-    from ..digging import load_digging_demos
+    from dsrl_drake.demos.demonstrations import Demonstrations
+    from dsrl_drake.plants.digging import load_digging_demos
 
     cfg = load_digging_config(cfg)
     if demos is None:
@@ -711,11 +711,11 @@ def solve_tool_pose(plant: MultibodyPlant, tool_frame, xi: Sequence[float],
                     max_iter: int = 100, y_plane: float = 0.0) -> np.ndarray:
     """Joint positions putting ``tool_frame`` at the planar pose ``xi`` (Newton, deterministic).
 
-    Solves the 6-D task error (:func:`dsrl_drake.cartesian.task_error`: ``xi`` in the
+    Solves the 6-D task error (:func:`dsrl_drake.plants.cartesian.task_error`: ``xi`` in the
     plane ``y = y_plane``, roll = yaw = 0) by Gauss-Newton steps with the task
     Jacobian's pseudo-inverse, the nullspace step pulling towards ``q0`` (default
-    :data:`~dsrl_drake.models.NOMINAL_Q`). ``plant`` is a fixed-base model plant
-    (:func:`~dsrl_drake.models.make_control_plant`). Raises ``RuntimeError`` if it
+    :data:`~dsrl_drake.scenarios.models.NOMINAL_Q`). ``plant`` is a fixed-base model plant
+    (:func:`~dsrl_drake.scenarios.models.make_control_plant`). Raises ``RuntimeError`` if it
     does not converge.
     """
     xi = as_float_array("xi", xi, ndim=1, shape=(3,))
@@ -766,7 +766,7 @@ class WeldWrenchSensor(LeafSystem):
         The sensor weld of ``plant``.
     model_plant : MultibodyPlant, optional
         A fixed-base model plant holding the same weld child frame (same names), e.g.
-        :func:`~dsrl_drake.models.make_control_plant`. If given, ``R_WJc`` comes from
+        :func:`~dsrl_drake.scenarios.models.make_control_plant`. If given, ``R_WJc`` comes from
         forward kinematics of the robot state (input ``state``, the arm's
         ``[q, v]``); otherwise from the plant's body poses (input ``body_poses``).
         The first is cheaper in scenes with many bodies (it does not convert every
@@ -906,7 +906,7 @@ def load_beds(paths: Sequence[str | os.PathLike], cfg: DiggingConfig | None = No
     beds = []
     for p in paths:
         p = Path(p)
-        bed = Bed.load(p if p.is_absolute() else repo_root() / p)
+        bed = Bed.load(p if p.is_absolute() else package_root() / p)
         if cfg is not None:
             bed.check(cfg)
         beds.append(bed)
@@ -1522,7 +1522,7 @@ def digging_backend_spec(policy: GmrPolicy | Mapping, cfg: Any = None,
     The policy travels as ``to_arrays()``, the config as a plain dict, the beds as
     path strings; each worker calls :func:`build_digging_backend` once.
     """
-    from ..rollouts.parallel import BackendSpec
+    from dsrl_drake.rollouts.parallel import BackendSpec
 
     pol = policy if isinstance(policy, GmrPolicy) else GmrPolicy.from_arrays(policy)
     cfg = load_digging_config(cfg)

@@ -52,13 +52,13 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
-from .._checks import as_float_array
-from ..dmp import Dmp
-from ..models import IIWA_JOINT_NAMES, models_dir
-from ..rollouts.base import check_thetas
-from ..systems.dmp import DmpSystem
-from ..systems.variable_gain_pd import VariableGainPdController
-from ..tasks import TrajectoryBatch
+from dsrl_drake.core.checks import as_float_array
+from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.policies.dmp import Dmp
+from dsrl_drake.rollouts.base import check_thetas
+from dsrl_drake.scenarios.models import IIWA_JOINT_NAMES, models_dir
+from dsrl_drake.systems.dmp import DmpSystem
+from dsrl_drake.systems.variable_gain_pd import VariableGainPdController
 
 __all__ = [
     "ROBOTS",

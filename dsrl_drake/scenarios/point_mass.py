@@ -29,7 +29,7 @@ Timing: every system runs at ``dt`` with offset 0. The Drake step from
 ``t_{i-1}`` to ``t_i`` evaluates the policy at ``x^ref_{i-1}``, the controller
 and the forces at ``q_{i-1}, v_{i-1}`` and then applies the integrator's and the
 plant's discrete updates together, which is the explicit reading of Rey
-Eq. (29)-(33) (``ERRATA.md``) and :func:`dsrl_drake.impedance.simulate_impedance`
+Eq. (29)-(33) (``ERRATA.md``) and :func:`dsrl_drake.plants.point_mass.simulate_impedance`
 (equal to round-off, tested to 1e-9). The loggers publish at ``k dt`` before the
 update of that time, so sample k is the state after k steps; advancing to
 ``n_steps dt`` gives ``n_steps + 1`` samples (as in
@@ -57,8 +57,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, VectorLogSink
 
-from .._checks import as_float_array
-from ..impedance import (
+from dsrl_drake.core.checks import as_float_array
+from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.plants.point_mass import (
     DivergentFieldSpec,
     HalfPlaneSpec,
     PointMassConfig,
@@ -66,13 +67,13 @@ from ..impedance import (
     expand_situations,
     simulate_impedance,
 )
-from ..policy import GmrPolicy
-from ..rollouts.base import check_thetas
-from ..systems.disturbances import DivergentForceField, HalfPlaneForce, ViscousDamping
-from ..systems.gmr_policy import GmrPolicySystem
-from ..systems.impedance import VariableImpedanceController
-from ..systems.reference_integrator import ReferenceIntegrator
-from ..tasks import TrajectoryBatch
+from dsrl_drake.policies.gmr import GmrPolicy
+from dsrl_drake.resources import resource_path
+from dsrl_drake.rollouts.base import check_thetas
+from dsrl_drake.systems.disturbances import DivergentForceField, HalfPlaneForce, ViscousDamping
+from dsrl_drake.systems.gmr_policy import GmrPolicySystem
+from dsrl_drake.systems.impedance import VariableImpedanceController
+from dsrl_drake.systems.reference_integrator import ReferenceIntegrator
 
 __all__ = [
     "DEFAULT_MODEL_PATH",
@@ -88,7 +89,7 @@ __all__ = [
 ]
 
 #: The repository's point-mass model (two prismatic joints in the horizontal plane).
-DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[2] / "models" / "point_mass_2d.sdf"
+DEFAULT_MODEL_PATH = resource_path("models", "point_mass_2d.sdf")
 #: Body and joint names in the model.
 BODY_NAME = "point"
 JOINT_NAMES = ("x1", "x2")
@@ -402,7 +403,7 @@ class DrakePointMassBackend(_PointMassBackendBase):
     situations : sequence of Situation, optional
         E.g. ``[Situation("disturbed"), Situation("free", half_plane_scale=0)]``.
         The S axis of the result is every start with every situation, start-major
-        (:func:`dsrl_drake.impedance.expand_situations`).
+        (:func:`dsrl_drake.plants.point_mass.expand_situations`).
 
     ``run(thetas (N, P), seeds=None)`` returns a :class:`TrajectoryBatch` with
     ``x (N, S, n+1, 2)`` measured positions (world = goal-centred frame),
@@ -448,7 +449,7 @@ class DrakePointMassBackend(_PointMassBackendBase):
 class NumpyPointMassBackend(_PointMassBackendBase):
     """The vectorized numpy twin of :class:`DrakePointMassBackend` (same interface).
 
-    Calls :func:`dsrl_drake.impedance.simulate_impedance` for all rollouts and
+    Calls :func:`dsrl_drake.plants.point_mass.simulate_impedance` for all rollouts and
     situations at once (same discrete scheme as the Drake plant; equal to round-off).
     Non-finite thetas are reported ``failed`` (and simulated with zeros).
     """

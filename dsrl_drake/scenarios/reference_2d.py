@@ -18,7 +18,7 @@ publish periodically at ``t = k dt`` (the Simulator publishes the t = 0 sample i
 ``Initialize()``). At each event time Drake publishes *before* it applies the
 discrete update of that time, so the sample at ``t = k dt`` holds the state after
 k updates: ``z_k = z_{k-1} + y(z_{k-1}) dt`` -- the k-th row of
-``dsrl_drake.policy.rollout``. Advancing to ``n_steps dt`` therefore gives exactly
+``dsrl_drake.policies.gmr.rollout``. Advancing to ``n_steps dt`` therefore gives exactly
 ``n_steps + 1`` samples ``z_0 .. z_n`` (the update due at ``n_steps dt`` is left
 for a later ``AdvanceTo``). The output logger's sample k is ``y(z_k)``; the first
 ``n_steps`` of them match ``rollout(..., return_outputs=True)``.
@@ -34,9 +34,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
-from .._checks import as_float_array, check_int, check_positive
-from ..systems.gmr_policy import GmrPolicySystem
-from ..systems.reference_integrator import ReferenceIntegrator
+from dsrl_drake.core.checks import as_float_array, check_int, check_positive
+from dsrl_drake.systems.gmr_policy import GmrPolicySystem
+from dsrl_drake.systems.reference_integrator import ReferenceIntegrator
 
 __all__ = ["ReferenceDiagram", "build_reference_diagram", "simulate_reference"]
 
@@ -158,7 +158,7 @@ def simulate_reference(handle: ReferenceDiagram, x0: Sequence[float], n_steps: i
                        return_outputs: bool = False):
     """One reference rollout on a built diagram (reset, set theta and x0, simulate).
 
-    Equals ``dsrl_drake.policy.rollout(policy, x0, dt, n_steps, thetas=theta)`` to
+    Equals ``dsrl_drake.policies.gmr.rollout(policy, x0, dt, n_steps, thetas=theta)`` to
     round-off (see the module docstring for the step indexing).
 
     Parameters

@@ -14,11 +14,11 @@ Diagram::
   model plant of the same arm (gravity compensated exactly), modal damping, frequencies
   capped for the sampled loop (``time_step = dt``).
 - :class:`ReferenceSource`: a thin adapter over a reference family of
-  :mod:`dsrl_drake.comparison` (DMP or GMR, open or closed loop); theta and the goal
+  :mod:`dsrl_drake.plants.comparison` (DMP or GMR, open or closed loop); theta and the goal
   schedule are numeric parameters, the family's state (the GMR reference) discrete
   state updated every ``dt``.
 
-Perturbations (:class:`~dsrl_drake.comparison.Perturbation`): the push is a world-frame
+Perturbations (:class:`~dsrl_drake.plants.comparison.Perturbation`): the push is a world-frame
 force on the flange origin (the plant's applied-spatial-force input, fixed per
 simulation segment); the hold locks all seven joints during its window (Drake joint
 locking: zero velocity, pose kept); the goal shift is the reference family's goal
@@ -50,15 +50,15 @@ from pydrake.systems.framework import (
 )
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from .._checks import as_float_array, check_int, check_positive
-from ..cartesian import planar_pose
-from ..comparison import Perturbation
-from ..models import NOMINAL_Q
-from ..rollouts.base import check_thetas
-from ..systems._context import own_context
-from ..systems.cartesian_impedance import CartesianImpedanceController
-from ..tasks import TrajectoryBatch
-from .joint_pd import JointPdConfig, _add_robot, make_robot_plant
+from dsrl_drake.core.checks import as_float_array, check_int, check_positive
+from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.plants.cartesian import planar_pose
+from dsrl_drake.plants.comparison import Perturbation
+from dsrl_drake.rollouts.base import check_thetas
+from dsrl_drake.scenarios.joint_pd import JointPdConfig, _add_robot, make_robot_plant
+from dsrl_drake.scenarios.models import NOMINAL_Q
+from dsrl_drake.systems.cartesian_impedance import CartesianImpedanceController
+from dsrl_drake.systems.context import own_context
 
 __all__ = ["DrakeIiwaTaskBackend", "IiwaTaskSpec", "ReferenceSource", "build_iiwa_task_diagram",
            "planar_ik", "simulate_iiwa_task"]
@@ -80,9 +80,9 @@ class IiwaTaskSpec:
     s_min, s_max
         Bounds of the applied stiffness (N/m).
     gains
-        Overrides of :class:`~dsrl_drake.cartesian.CartesianImpedanceGains` fields.
+        Overrides of :class:`~dsrl_drake.plants.cartesian.CartesianImpedanceGains` fields.
     q_guess
-        Joint positions seeding the IK (default: :data:`dsrl_drake.models.NOMINAL_Q`,
+        Joint positions seeding the IK (default: :data:`dsrl_drake.scenarios.models.NOMINAL_Q`,
         flange pointing down).
     """
 
@@ -131,7 +131,7 @@ def planar_ik(plant: MultibodyPlant, frame, target_xz, R_target, q_guess) -> np.
 
 
 class ReferenceSource(LeafSystem):
-    """A reference family of :mod:`dsrl_drake.comparison` as a Drake system (batch of one).
+    """A reference family of :mod:`dsrl_drake.plants.comparison` as a Drake system (batch of one).
 
     Ports: input ``task_state`` (6: ``[x1, x2, phi, x1_dot, x2_dot, phi_dot]``, the
     controller's output); outputs ``x_ref`` (2), ``v_ref`` (2), ``stiffness`` (1). The
@@ -366,7 +366,7 @@ def simulate_iiwa_task(h: IiwaTaskDiagram, theta, perturbation: Perturbation | N
 
 class DrakeIiwaTaskBackend:
     """Rollouts of a reference family on the Drake iiwa (same layout as
-    :func:`dsrl_drake.comparison.simulate_point_mass`); ``run(thetas, seeds=None,
+    :func:`dsrl_drake.plants.comparison.simulate_point_mass`); ``run(thetas, seeds=None,
     perturbation=None)``. A rollout whose simulation fails is ``failed`` (NaN)."""
 
     def __init__(self, family: Any, spec: IiwaTaskSpec) -> None:

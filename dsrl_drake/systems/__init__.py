@@ -18,13 +18,13 @@ Port table (shared by every scenario, see ``DESIGN.md``):
   ``state``; out ``actuation``, ``applied_gains``, ``feedforward``.
 """
 
-from .cartesian_impedance import CartesianImpedanceController
-from .disturbances import DivergentForceField, HalfPlaneForce, ViscousDamping
-from .dmp import DmpSystem
-from .gmr_policy import GmrPolicySystem, output_port_name
-from .impedance import VariableImpedanceController
-from .reference_integrator import DEFAULT_STATE_NAMES, ReferenceIntegrator
-from .variable_gain_pd import VariableGainPdController
+from dsrl_drake.systems.cartesian_impedance import CartesianImpedanceController
+from dsrl_drake.systems.disturbances import DivergentForceField, HalfPlaneForce, ViscousDamping
+from dsrl_drake.systems.dmp import DmpSystem
+from dsrl_drake.systems.gmr_policy import GmrPolicySystem, output_port_name
+from dsrl_drake.systems.impedance import VariableImpedanceController
+from dsrl_drake.systems.reference_integrator import DEFAULT_STATE_NAMES, ReferenceIntegrator
+from dsrl_drake.systems.variable_gain_pd import VariableGainPdController
 
 __all__ = ["DEFAULT_STATE_NAMES", "CartesianImpedanceController", "DivergentForceField",
            "DmpSystem", "GmrPolicySystem", "HalfPlaneForce", "ReferenceIntegrator",

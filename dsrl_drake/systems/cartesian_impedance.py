@@ -1,7 +1,7 @@
 """``CartesianImpedanceController``: Drake adapter of the planar Cartesian impedance law.
 
-The law (Rey Sec. 6) lives in :mod:`dsrl_drake.cartesian`
-(:func:`~dsrl_drake.cartesian.cartesian_impedance_torque`); this LeafSystem only
+The law (Rey Sec. 6) lives in :mod:`dsrl_drake.plants.cartesian`
+(:func:`~dsrl_drake.plants.cartesian.cartesian_impedance_torque`); this LeafSystem only
 evaluates the robot model with Drake and moves numbers between ports, parameters
 and the numpy core::
 
@@ -39,7 +39,7 @@ output     ``applied_stiffness``  1      ``clip(s, s_min, s_max)``
 =========  =====================  =====  =============================================
 
 Model evaluation: the controller owns a Context of a *model plant* (``plant``, e.g.
-:func:`dsrl_drake.models.make_control_plant`: the arm with the shovel welded,
+:func:`dsrl_drake.scenarios.models.make_control_plant`: the arm with the shovel welded,
 nothing else, so the empty shovel's weight is compensated and pebbles never enter
 the mass matrix). Each evaluation writes ``[q, v]`` into that Context and calls
 ``CalcPoseInWorld``, ``CalcJacobianSpatialVelocity``, ``CalcMassMatrix`` and
@@ -60,8 +60,8 @@ Caching (narrow prerequisites): *model* (prerequisite: ``state`` only), *gains*
 entry only, ``applied_stiffness`` on ``stiffness`` and the gains.
 
 Parameters (numeric, in the Context, so a rollout changes them without a rebuild):
-``gains`` (:class:`~dsrl_drake.cartesian.CartesianImpedanceGains` packed in
-:data:`~dsrl_drake.cartesian.GAIN_NAMES` order) and ``q_nominal`` (n).
+``gains`` (:class:`~dsrl_drake.plants.cartesian.CartesianImpedanceGains` packed in
+:data:`~dsrl_drake.plants.cartesian.GAIN_NAMES` order) and ``q_nominal`` (n).
 
 Errors: a non-finite reference or state, or a negative / non-finite stiffness,
 raises ``ValueError`` naming the port, the value and the time.
@@ -86,8 +86,8 @@ from pydrake.systems.framework import (
     ValueProducer,
 )
 
-from .._checks import as_float_array, check_positive
-from ..cartesian import (
+from dsrl_drake.core.checks import as_float_array, check_positive
+from dsrl_drake.plants.cartesian import (
     DAMPING_MODES,
     INERTIA_MODES,
     CartesianImpedanceGains,
@@ -98,7 +98,7 @@ from ..cartesian import (
     task_jacobian,
     task_velocity,
 )
-from ._context import own_context
+from dsrl_drake.systems.context import own_context
 
 __all__ = ["OMEGA_DT_MAX", "CartesianImpedanceController"]
 
@@ -118,7 +118,7 @@ class CartesianImpedanceController(LeafSystem):
     plant : MultibodyPlant
         Finalized model plant of the robot (with its tool welded), with
         ``num_positions == num_velocities == num_actuators == n`` and an invertible
-        actuation matrix (e.g. :func:`dsrl_drake.models.make_control_plant`). Must
+        actuation matrix (e.g. :func:`dsrl_drake.scenarios.models.make_control_plant`). Must
         outlive the controller.
     tool_frame : Frame
         The controlled frame of ``plant`` (e.g. ``shovel::shovel_tcp``).
@@ -131,7 +131,7 @@ class CartesianImpedanceController(LeafSystem):
         disable clipping of a joint).
     damping_mode : {"double_diagonalization", "diagonal"}
     inertia_mode : {"full", "decoupled"}
-        See :mod:`dsrl_drake.cartesian`.
+        See :mod:`dsrl_drake.plants.cartesian`.
     R0 : array (3, 3), optional
         Tool orientation in world at ``phi = 0`` (default identity: the shovel TCP).
     reg : float
@@ -140,7 +140,7 @@ class CartesianImpedanceController(LeafSystem):
         The plant step the controller is sampled at. When given, the default gains'
         ``omega_max`` becomes ``min(omega_max, OMEGA_DT_MAX / time_step)``
         (:data:`OMEGA_DT_MAX` = 0.4), so every closed-loop mode is resolved by the
-        sampled loop (see :mod:`dsrl_drake.cartesian`); gains set later through the
+        sampled loop (see :mod:`dsrl_drake.plants.cartesian`); gains set later through the
         Context are used as given.
     """
 
@@ -169,7 +169,7 @@ class CartesianImpedanceController(LeafSystem):
                 f"plant must have num_positions == num_velocities == num_actuators > 0 (a "
                 f"fixed-base arm model without free bodies); got {plant.num_positions()}, "
                 f"{n}, {plant.num_actuators()}. Use a separate model plant "
-                "(dsrl_drake.models.make_control_plant) for the controller.")
+                "(dsrl_drake.scenarios.models.make_control_plant) for the controller.")
         try:
             own = plant.GetFrameByName(tool_frame.name(), tool_frame.model_instance())
         except RuntimeError as exc:
@@ -328,7 +328,7 @@ class CartesianImpedanceController(LeafSystem):
             self.q_nominal_index).CopyToVector()
 
     def result(self, context: Context) -> ImpedanceResult:
-        """The full :class:`~dsrl_drake.cartesian.ImpedanceResult` at ``context`` (own/root)."""
+        """The full :class:`~dsrl_drake.plants.cartesian.ImpedanceResult` at ``context`` (own/root)."""
         return self._torque_cache.Eval(self._my_context(context))
 
     # ------------------------------------------------------------------- calc

@@ -1,6 +1,6 @@
 """External forces on the point mass as Drake LeafSystems (Rey Eq. (31), (50), Sec. 5.4).
 
-Thin adapters over :mod:`dsrl_drake.impedance`. Each system reads the plant state
+Thin adapters over :mod:`dsrl_drake.plants.point_mass`. Each system reads the plant state
 ``[q, v]`` and outputs a generalized force on the plant's ``dims`` prismatic joints
 (for ``MultibodyPlant.get_applied_generalized_force_input_port()``, through an
 ``Adder`` when there are several); each is switchable per trial through a numeric
@@ -28,7 +28,7 @@ output     ``generalized_force``   ``dims``: force on the joints (direct
 
 Because Drake evaluates the discrete plant's inputs on the Context before its
 update, the force applied in step i is evaluated at ``q_{i-1}, v_{i-1}``, as in
-:func:`dsrl_drake.impedance.point_mass_step`.
+:func:`dsrl_drake.plants.point_mass.point_mass_step`.
 """
 
 from __future__ import annotations
@@ -38,9 +38,9 @@ from collections.abc import Sequence
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
-from .._checks import as_float_array, check_int, check_positive
-from ..impedance import _half_plane, _nearest_point, _segments_of
-from ._context import own_context
+from dsrl_drake.core.checks import as_float_array, check_int, check_positive
+from dsrl_drake.plants.point_mass import _half_plane, _nearest_point, _segments_of
+from dsrl_drake.systems.context import own_context
 
 __all__ = ["DivergentForceField", "HalfPlaneForce", "ViscousDamping"]
 
@@ -112,7 +112,7 @@ class DivergentForceField(_Switchable):
 
     ``p(q)`` is the nearest point of the nominal polyline ``path`` (on its segments,
     or among its vertices with ``segments=False``), so ``|f| = gain * dist`` away from
-    the path, zero on it. See :func:`dsrl_drake.impedance.divergent_force`.
+    the path, zero on it. See :func:`dsrl_drake.plants.point_mass.divergent_force`.
 
     Parameters
     ----------

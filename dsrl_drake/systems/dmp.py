@@ -1,6 +1,6 @@
 """``DmpSystem``: a DMP with gain schedules (Buchli Eq. (14)-(22)) as a Drake LeafSystem.
 
-A thin adapter over :class:`dsrl_drake.dmp.Dmp`: the discrete update is
+A thin adapter over :class:`dsrl_drake.policies.dmp.Dmp`: the discrete update is
 :meth:`Dmp.step_forced` with the forcing of Eq. (16) and the gain output that of
 :meth:`Dmp.gains` (basis features on the ``dt`` grid tabulated once with the numpy
 core), so a Diagram reproduces :meth:`Dmp.rollout` to round-off.
@@ -46,9 +46,9 @@ from pydrake.systems.framework import (
     OutputPort,
 )
 
-from .._checks import as_float_array
-from ..dmp import Dmp
-from ._context import own_context
+from dsrl_drake.core.checks import as_float_array
+from dsrl_drake.policies.dmp import Dmp
+from dsrl_drake.systems.context import own_context
 
 __all__ = ["DmpSystem"]
 

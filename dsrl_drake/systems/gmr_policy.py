@@ -2,7 +2,7 @@
 
 The system is a thin adapter: every output is computed by the numpy core,
 ``policy(x, thetas=theta)`` (Rey Eq. (1)-(2), with ``A^k, b^k`` taken from theta),
-so the policy math lives once, in :mod:`dsrl_drake.policy`.
+so the policy math lives once, in :mod:`dsrl_drake.policies.gmr`.
 
 Ports (the project's port table, ``DESIGN.md``):
 
@@ -31,7 +31,7 @@ only, so rebuilt once per rollout, not per step) and the outputs
 entry), shared by all output ports, so the policy is evaluated once per step and the
 outputs do not depend on time or state (no false algebraic loops).
 ``policy.with_theta(theta)(x)`` and ``policy(x, thetas=theta)`` are the same
-arithmetic (bitwise), which is what ``dsrl_drake.policy.rollout`` does.
+arithmetic (bitwise), which is what ``dsrl_drake.policies.gmr.rollout`` does.
 """
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ from pydrake.systems.framework import (
     ValueProducer,
 )
 
-from .._checks import as_float_array
-from ._context import own_context
+from dsrl_drake.core.checks import as_float_array
+from dsrl_drake.systems.context import own_context
 
 __all__ = ["GmrPolicySystem", "output_port_name"]
 
@@ -82,7 +82,7 @@ def _policy_blocks(policy: Any) -> tuple[tuple[str, int], ...]:
 
 
 class GmrPolicySystem(LeafSystem):
-    """Drake adapter of a :class:`dsrl_drake.policy.GmrPolicy`.
+    """Drake adapter of a :class:`dsrl_drake.policies.gmr.GmrPolicy`.
 
     Computes ``y = GMR(x_ref; theta)`` (Rey Eq. (1), (36)) with the numpy core and
     splits ``y`` into one output port per policy block (see the module docstring

@@ -1,7 +1,7 @@
 """``VariableImpedanceController``: Rey Eq. (33) as a Drake LeafSystem.
 
-A thin adapter over :func:`dsrl_drake.impedance.impedance_force` (the same
-arithmetic, :func:`dsrl_drake.impedance._impedance_force`)::
+A thin adapter over :func:`dsrl_drake.plants.point_mass.impedance_force` (the same
+arithmetic, :func:`dsrl_drake.plants.point_mass._impedance_force`)::
 
     s_applied = clamp(s, s_min, s_max)
     u = diag(s_applied) (x_ref - q) + diag(2 sqrt(s_applied m)) (v_ref - v)
@@ -44,9 +44,9 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
-from .._checks import check_int, check_positive
-from ..impedance import _check_bounds, _impedance_force
-from ._context import own_context
+from dsrl_drake.core.checks import check_int, check_positive
+from dsrl_drake.plants.point_mass import _check_bounds, _impedance_force
+from dsrl_drake.systems.context import own_context
 
 __all__ = ["VariableImpedanceController"]
 

@@ -26,7 +26,7 @@ Every output depends on the discrete state only (no direct feedthrough), so the
 loop integrator -> policy -> integrator is not algebraic. Timing: with the Simulator
 and a logger sampling at ``k dt`` (see :mod:`dsrl_drake.scenarios.reference_2d`) the
 value read at t = k dt is the k-th Euler iterate, exactly as
-``dsrl_drake.policy.rollout``.
+``dsrl_drake.policies.gmr.rollout``.
 """
 
 from __future__ import annotations
@@ -43,9 +43,9 @@ from pydrake.systems.framework import (
     OutputPort,
 )
 
-from .._checks import as_float_array, check_positive
-from ._context import own_context
-from .gmr_policy import STIFFNESS_BLOCK, VELOCITY_BLOCK, output_port_name
+from dsrl_drake.core.checks import as_float_array, check_positive
+from dsrl_drake.systems.context import own_context
+from dsrl_drake.systems.gmr_policy import STIFFNESS_BLOCK, VELOCITY_BLOCK, output_port_name
 
 __all__ = ["DEFAULT_STATE_NAMES", "ReferenceIntegrator"]
 

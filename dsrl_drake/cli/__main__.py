@@ -1,0 +1,5 @@
+"""``python -m dsrl_drake.cli``: the ``dsrl`` command."""
+
+from dsrl_drake.cli.main import main
+
+raise SystemExit(main())

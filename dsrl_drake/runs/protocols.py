@@ -1,0 +1,113 @@
+"""Multi-run protocols: many independent seeded runs of one config, trained in lockstep.
+
+The experiments of Rey Sec. 3-5 report medians/means over 20 runs.  With the
+vectorized numpy backend, all runs of a protocol go through one batched
+rollout per update (runs x rollouts at once), so a 20-run protocol costs little
+more than one run.  Results are JSON-friendly for the experiment summaries.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dsrl_drake.core.config import load_yaml
+from dsrl_drake.runs.learning import Problem, build_problem, evaluate, jsonable, load_config, train
+
+
+@dataclass
+class ProtocolResult:
+    """Histories and final parameters of ``n_runs`` runs of one problem."""
+
+    problem: Problem
+    seeds: list[int]
+    histories: list[list[dict]]
+    thetas: np.ndarray  # (n_runs, P) final
+    final_costs: dict  # component -> (n_runs,) of the final noiseless rollouts
+    final_x: np.ndarray  # (n_runs, S, T+1, d) final noiseless trajectories
+
+    def curve(self, key: str) -> np.ndarray:
+        """``(n_runs, n_updates)`` of a history key such as ``"via/noiseless"``."""
+        return np.array([[np.nan if r.get(key) is None else float(r[key]) for r in h]
+                         for h in self.histories])
+
+    def final_total(self) -> np.ndarray:
+        return sum(self.final_costs.values())
+
+    def summary(self) -> dict:
+        """Per-component initial/final statistics over runs (JSON-friendly)."""
+        comps = [k[: -len("/noiseless")] for k in self.histories[0][0] if k.endswith("/noiseless")]
+        out = {"n_runs": len(self.seeds), "n_updates": len(self.histories[0]), "seeds": self.seeds}
+        for c in comps:
+            cur = self.curve(f"{c}/noiseless")
+            fin = (self.final_total() if c == "total" else self.final_costs.get(c))
+            out[c] = {
+                "initial": float(cur[0, 0]),
+                "update_10_median": float(np.nanmedian(cur[:, min(10, cur.shape[1] - 1)])),
+                "final_median": None if fin is None else float(np.median(fin)),
+                "final_mean": None if fin is None else float(np.mean(fin)),
+                "final_std": None if fin is None else float(np.std(fin)),
+            }
+        return jsonable(out)
+
+
+def run_protocol(config: dict | str | Path, n_runs: int, *, n_updates: int | None = None,
+                 seed: int | None = None, overrides: dict | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> ProtocolResult:
+    """Train ``n_runs`` independent runs (seeds ``seed + i``) of one config in lockstep.
+
+    Parameters
+    ----------
+    config : dict or path
+        A run config (see :class:`dsrl_drake.runs.learning.RunConfig`).
+    n_runs : int
+    n_updates, seed : optional overrides of the config's values.
+    overrides : dict, optional
+        Nested updates merged into the config (e.g. ``{"pi2": {"update": "pi2"}}``).
+    progress : callable(done, total), optional
+    """
+    data = load_yaml(config) if not isinstance(config, dict) else json.loads(json.dumps(config))
+    if overrides:
+        data = merge(data, overrides)
+    if n_updates is not None:
+        data["n_updates"] = int(n_updates)
+    if seed is not None:
+        data["seed"] = int(seed)
+    cfg = load_config(data)
+    problem = build_problem(cfg, Path(config).parent if not isinstance(config, dict) else None)
+    seeds = [cfg.seed + i for i in range(n_runs)]
+    learners = [problem.make_learner(s) for s in seeds]
+
+    def on_update(u, records):
+        if progress is not None:
+            progress(u + 1, cfg.n_updates)
+
+    histories = train(problem, learners, cfg.n_updates, on_update=on_update)
+    thetas = np.stack([lr.theta for lr in learners])
+    tb, costs = evaluate(problem, thetas)
+    return ProtocolResult(problem, seeds, histories, thetas, costs, tb.x)
+
+
+def merge(base: dict, upd: dict) -> dict:
+    """Recursive dict update (returns a new dict)."""
+    out = dict(base)
+    for k, v in upd.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def write_json(path: str | Path, data: dict) -> Path:
+    """Write a JSON summary atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(jsonable(data), indent=1))
+    tmp.replace(path)
+    return path

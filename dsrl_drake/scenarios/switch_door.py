@@ -1,0 +1,271 @@
+"""Buchli Sec. 5.2 manipulation tasks: the light switch (and the door's friction).
+
+Light switch (Buchli Sec. 5.2.1): ``models/light_switch.sdf`` (a lever on a revolute
+joint ``toggle``) placed in the 3-DOF arm's workspace; the arm's tip sphere pushes the
+lever by contact (Drake point contact). The two stable positions come from a detent
+torque (:class:`DetentTorque`, a double well on the toggle angle psi)::
+
+    V(psi) = E (1 - (psi / psi0)^2)^2,    tau = -dV/dpsi,
+    E = tau_b 3 sqrt(3) psi0 / 8          (max |dV/dpsi| = tau_b, the breakaway torque,
+                                           at |psi| = psi0 / sqrt(3))
+
+so the switch rests at ``-psi0`` (off) or ``+psi0`` (on) and flips only when pushed
+past ``psi = 0`` against up to ``tau_b``. :class:`LightSwitchEnvironment` plugs it into
+:func:`dsrl_drake.scenarios.joint_pd.build_joint_pd_diagram` and logs the switch state
+``[psi, psi_dot]`` as ``extras["switch"]``.
+
+Cost term ``switch_flipped`` (terminal, Buchli: 0 if flipped, else 500):
+:class:`SwitchFlippedCost`.
+
+Door (Buchli Sec. 5.2.2): ``models/door.sdf`` (a 10 kg panel on a vertical hinge) in
+the iiwa's workspace; the hinge's static friction is a regularized Coulomb torque
+``-tau_s tanh(omega / omega_s)`` (:class:`HingeFriction`, :func:`regularized_coulomb`)
+whose breakaway torque ``tau_s`` the initial (low) gains cannot exceed;
+:class:`DoorEnvironment` logs ``[psi, psi_dot]`` as ``extras["door"]``. Cost term
+``door_opening`` (terminal): ``10^4 max(0, psi_max - psi_N)``, psi_max = 0.3 rad
+(:class:`DoorOpeningCost`). The regularization makes the hinge creep at
+``omega_s atanh(tau / tau_s)`` under a sub-breakaway torque ``tau`` (explicit friction:
+``omega_s`` is bounded below by ``tau_s dt / I`` for stability).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+
+from dsrl_drake.learning.tasks import CostTerm, register_term
+from dsrl_drake.scenarios.joint_pd import JointPdEnvironment
+from dsrl_drake.scenarios.models import models_dir
+
+__all__ = ["DetentTorque", "DoorConfig", "DoorEnvironment", "DoorOpeningCost",
+           "HingeFriction", "LightSwitchEnvironment", "SwitchConfig", "SwitchFlippedCost",
+           "detent_energy", "detent_torque", "regularized_coulomb"]
+
+
+# ---------------------------------------------------------------- detent (numpy)
+def detent_energy(psi0: float, tau_b: float) -> float:
+    """Barrier height ``E`` (J) of the double well with breakaway torque ``tau_b``."""
+    return float(tau_b) * 3.0 * np.sqrt(3.0) * float(psi0) / 8.0
+
+
+def detent_torque(psi, psi0: float, tau_b: float) -> np.ndarray:
+    """``-dV/dpsi = 4 E x (1 - x^2) / psi0`` with ``x = psi / psi0`` (Nm)."""
+    x = np.asarray(psi, dtype=float) / psi0
+    return 4.0 * detent_energy(psi0, tau_b) * x * (1.0 - x * x) / psi0
+
+
+def regularized_coulomb(omega, tau_static: float, omega_s: float = 0.01) -> np.ndarray:
+    """Regularized Coulomb friction torque ``-tau_s tanh(omega / omega_s)`` (door hinge)."""
+    return -float(tau_static) * np.tanh(np.asarray(omega, dtype=float) / float(omega_s))
+
+
+class DetentTorque(LeafSystem):
+    """Detent torque on one joint as a plant applied-generalized-force vector.
+
+    Input ``state`` (2,): ``[psi, psi_dot]`` of the switch instance; output
+    ``generalized_force`` (nv,): ``detent_torque(psi)`` at velocity index ``v_index``,
+    zero elsewhere (the joint's viscous damping is in the SDF).
+    """
+
+    def __init__(self, nv: int, v_index: int, psi0: float, tau_b: float):
+        super().__init__()
+        self.nv, self.v_index = int(nv), int(v_index)
+        self.psi0, self.tau_b = float(psi0), float(tau_b)
+        self._in = self.DeclareVectorInputPort("state", 2)
+        self.DeclareVectorOutputPort("generalized_force", self.nv, self._calc)
+
+    def _calc(self, context, out: BasicVector) -> None:
+        psi = self._in.Eval(context)[0]
+        f = np.zeros(self.nv)
+        f[self.v_index] = detent_torque(psi, self.psi0, self.tau_b)
+        out.SetFromVector(f)
+
+
+class HingeFriction(LeafSystem):
+    """Regularized Coulomb torque on one joint as an applied-generalized-force vector.
+
+    Input ``state`` (2,) ``[psi, omega]``; output (nv,) with
+    ``regularized_coulomb(omega, tau_s, omega_s)`` at ``v_index``.
+    """
+
+    def __init__(self, nv: int, v_index: int, tau_s: float, omega_s: float):
+        super().__init__()
+        self.nv, self.v_index = int(nv), int(v_index)
+        self.tau_s, self.omega_s = float(tau_s), float(omega_s)
+        self._in = self.DeclareVectorInputPort("state", 2)
+        self.DeclareVectorOutputPort("generalized_force", self.nv, self._calc)
+
+    def _calc(self, context, out: BasicVector) -> None:
+        f = np.zeros(self.nv)
+        f[self.v_index] = regularized_coulomb(self._in.Eval(context)[1], self.tau_s,
+                                              self.omega_s)
+        out.SetFromVector(f)
+
+
+# ------------------------------------------------------------- the environment
+@dataclass
+class SwitchConfig:
+    """Where the switch is and how it clicks.
+
+    The pivot sits at horizontal radius ``radius`` from the arm's SR axis, at azimuth
+    ``azimuth`` (rad, the SR angle) and height ``height`` (m); the toggle axis is radial
+    (so pushing the lever along the tip's arc of decreasing SR turns it from -psi0 to
+    +psi0).
+
+    Attributes
+    ----------
+    psi0 : rad, the stable positions +-psi0 (the switch starts at -psi0, "off").
+    tau_b : Nm, breakaway torque of the detent.
+    flip_threshold : rad, the switch counts as flipped when psi_N > this.
+    """
+
+    azimuth: float = -0.3
+    radius: float = 0.173
+    height: float = 0.014
+    psi0: float = 0.3
+    tau_b: float = 0.06
+    flip_threshold: float = 0.0
+    model_path: str | None = None
+
+
+class _HingedFixture(JointPdEnvironment):
+    """A one-joint fixture welded at ``(radius, azimuth, height)`` around the arm's base
+    axis, with a generalized-force system on its joint; logs the fixture's state.
+
+    Subclasses set ``model_file``, ``base_frame``, ``joint_name``, ``system_name``,
+    ``signal`` and :meth:`torque_system`.
+    """
+
+    model_file = base_frame = joint_name = system_name = signal = ""
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.instance = None
+
+    def pose(self) -> RigidTransform:
+        c = self.cfg
+        p = [c.radius * np.cos(c.azimuth), c.radius * np.sin(c.azimuth), c.height]
+        return RigidTransform(RollPitchYaw(0.0, 0.0, c.azimuth), p)
+
+    def add_models(self, plant: MultibodyPlant) -> None:
+        path = self.cfg.model_path or str(models_dir() / self.model_file)
+        (self.instance,) = Parser(plant).AddModels(path)
+        plant.WeldFrames(plant.world_frame(),
+                         plant.GetFrameByName(self.base_frame, self.instance), self.pose())
+
+    def torque_system(self, nv: int, v_index: int) -> LeafSystem:  # pragma: no cover
+        raise NotImplementedError
+
+    def add_systems(self, builder: DiagramBuilder, plant: MultibodyPlant) -> dict:
+        joint = plant.GetJointByName(self.joint_name, self.instance)
+        system = builder.AddNamedSystem(self.system_name, self.torque_system(
+            plant.num_velocities(), joint.velocity_start()))
+        state = plant.get_state_output_port(self.instance)
+        builder.Connect(state, system.get_input_port(0))
+        builder.Connect(system.get_output_port(0),
+                        plant.get_applied_generalized_force_input_port())
+        return {self.signal: state}
+
+
+class LightSwitchEnvironment(_HingedFixture):
+    """The switch model, its detent and the logged switch state (``"switch"``)."""
+
+    model_file, base_frame, joint_name = "light_switch.sdf", "switch_base", "toggle"
+    system_name, signal = "detent", "switch"
+
+    def __init__(self, cfg: SwitchConfig | None = None):
+        super().__init__(SwitchConfig() if cfg is None else cfg)
+
+    def torque_system(self, nv: int, v_index: int) -> LeafSystem:
+        return DetentTorque(nv, v_index, self.cfg.psi0, self.cfg.tau_b)
+
+    def set_default_state(self, diagram, plant, root_context) -> None:
+        ctx = plant.GetMyMutableContextFromRoot(root_context)
+        plant.SetPositionsAndVelocities(ctx, self.instance, [-self.cfg.psi0, 0.0])
+
+
+@dataclass
+class DoorConfig:
+    """Door placement (hinge on a vertical axis at ``radius`` from the iiwa's base axis,
+    azimuth ``azimuth``, frame height ``height``; the panel extends radially outwards)
+    and hinge friction (``tau_s`` Nm breakaway, ``omega_s`` rad/s regularization)."""
+
+    azimuth: float = 0.1
+    radius: float = 0.35
+    height: float = 0.0
+    tau_s: float = 6.0
+    omega_s: float = 0.01
+    model_path: str | None = None
+
+
+class DoorEnvironment(_HingedFixture):
+    """The door model, its hinge friction and the logged door state (``"door"``)."""
+
+    model_file, base_frame, joint_name = "door.sdf", "door_frame", "hinge"
+    system_name, signal = "hinge_friction", "door"
+
+    def __init__(self, cfg: DoorConfig | None = None):
+        super().__init__(DoorConfig() if cfg is None else cfg)
+
+    def torque_system(self, nv: int, v_index: int) -> LeafSystem:
+        return HingeFriction(nv, v_index, self.cfg.tau_s, self.cfg.omega_s)
+
+
+# ------------------------------------------------------------------ cost term
+@dataclass
+class SwitchFlippedCost(CostTerm):
+    """Buchli Sec. 5.2.1 terminal cost: 0 if the switch was flipped, else ``cost`` (500).
+
+    Flipped: the final switch angle ``extras[signal][..., -1, index] > threshold``
+    (psi past the detent's barrier at 0). A NaN angle (failed rollout) counts as not
+    flipped.
+    """
+
+    cost: float = 500.0
+    threshold: float = 0.0
+    signal: str = "switch"
+    index: int = 0
+    name: str = "switch"
+    kind: str = "terminal"
+
+    def flipped(self, traj) -> np.ndarray:
+        if self.signal not in traj.extras:
+            raise ValueError(f"trajectories have no signal {self.signal!r} (extras: "
+                             f"{sorted(traj.extras)})")
+        psi = np.asarray(traj.extras[self.signal], dtype=float)[..., -1, self.index]
+        with np.errstate(invalid="ignore"):
+            return psi > self.threshold
+
+    def __call__(self, traj):
+        return np.where(self.flipped(traj), 0.0, float(self.cost))
+
+
+@dataclass
+class DoorOpeningCost(CostTerm):
+    """Buchli Sec. 5.2.2 terminal cost ``weight (psi_max - psi_N)`` (10^4, 0.3 rad),
+    clipped at 0 beyond psi_max; a NaN angle (failed rollout) costs ``weight psi_max``."""
+
+    weight: float = 1e4
+    psi_max: float = 0.3
+    signal: str = "door"
+    index: int = 0
+    name: str = "door"
+    kind: str = "terminal"
+
+    def __call__(self, traj):
+        if self.signal not in traj.extras:
+            raise ValueError(f"trajectories have no signal {self.signal!r} (extras: "
+                             f"{sorted(traj.extras)})")
+        psi = np.asarray(traj.extras[self.signal], dtype=float)[..., -1, self.index]
+        psi = np.nan_to_num(psi, nan=0.0)
+        return self.weight * np.maximum(0.0, self.psi_max - psi)
+
+
+register_term("switch_flipped", SwitchFlippedCost)
+register_term("door_opening", DoorOpeningCost)
+

@@ -1,0 +1,225 @@
+"""Figures (matplotlib, Agg): policies, streamlines, Gaussians, learning curves.
+
+Never imported by the numeric core; everything here reads policies, demos and
+run histories and draws them.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Ellipse  # noqa: E402
+
+from dsrl_drake.policies.gmr import GmrPolicy, rollout  # noqa: E402
+
+
+def gaussian_ellipses(ax, policy: GmrPolicy, dims=(0, 1), n_std: float = 1.0, offset=None,
+                      **kwargs) -> None:
+    """Draw the ``n_std`` ellipses of the Gaussians projected on two input dims."""
+    i, j = dims
+    off = np.zeros(2) if offset is None else np.asarray(offset)[[i, j]]
+    style = dict(facecolor="none", edgecolor="m", lw=1.2, alpha=0.9)
+    style.update(kwargs)
+    for k in range(policy.n_components):
+        c = policy.covariances[k][np.ix_([i, j], [i, j])]
+        w, v = np.linalg.eigh(c)
+        ang = np.degrees(np.arctan2(v[1, 1], v[0, 1]))
+        ax.add_patch(Ellipse(policy.means[k, [i, j]] + off, 2 * n_std * np.sqrt(w[1]),
+                             2 * n_std * np.sqrt(w[0]), angle=ang, **style))
+
+
+def streamlines(ax, policy: GmrPolicy, xlim, ylim, *, n: int = 60, theta=None,
+                color="0.55", density: float = 1.2, offset=None) -> None:
+    """GMR velocity streamlines over a box (2-D inputs)."""
+    if policy.n_in != 2:
+        raise ValueError(f"streamlines need a 2-D input policy, got n_in = {policy.n_in}")
+    off = np.zeros(2) if offset is None else np.asarray(offset, float)
+    xs = np.linspace(*xlim, n)
+    ys = np.linspace(*ylim, n)
+    X, Y = np.meshgrid(xs, ys)
+    pts = np.stack([X, Y], -1) - off
+    V = policy.velocity(pts, theta)
+    ax.streamplot(X, Y, V[..., 0], V[..., 1], color=color, density=density, linewidth=0.7,
+                  arrowsize=0.8)
+
+
+def workspace_limits(*arrays, margin: float = 0.15):
+    """Square-ish limits covering all ``(..., 2)`` arrays, with a relative margin."""
+    pts = np.concatenate([np.asarray(a, float).reshape(-1, 2) for a in arrays])
+    lo, hi = pts.min(0), pts.max(0)
+    pad = margin * (hi - lo).max()
+    return (lo[0] - pad, hi[0] + pad), (lo[1] - pad, hi[1] + pad)
+
+
+def plot_policy(policy: GmrPolicy, demos=None, *, x0=None, dt: float | None = None,
+                n_steps: int | None = None, ax=None, title: str | None = None,
+                path: str | os.PathLike | None = None, theta=None, units: str = "mm"):
+    """What Rey Fig. 1 shows: demos, GMR streamlines, 1-sigma ellipses, a reference.
+
+    Parameters
+    ----------
+    policy : GmrPolicy
+        2-D input policy (goal-centred; drawn in the world frame using ``policy.goal``).
+    demos : Demonstrations, optional
+        Drawn in orange.
+    x0 : array (2,), optional
+        World-frame start of the reference (default: mean demo start).
+    dt, n_steps : optional
+        Reference integration (default: the demos' mean step and length).
+    path : path, optional
+        Write a PNG there; the figure is closed and the path returned.
+    """
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(5.2, 4.6))
+    goal = policy.goal
+    if x0 is None:
+        x0 = demos.positions[:, 0].mean(0) if demos is not None else policy.means[0, :2] + goal
+    if dt is None:
+        dt = float(np.mean(np.diff(demos.times, axis=1))) if demos is not None else 0.01
+    if n_steps is None:
+        n_steps = demos.n_samples if demos is not None else 500
+    ref = rollout(policy, np.asarray(x0, float) - goal, dt, n_steps, thetas=theta) + goal
+    arrays = [ref, policy.means[:, :2] + goal]
+    if demos is not None:
+        arrays.append(demos.positions)
+    xlim, ylim = workspace_limits(*arrays)
+    streamlines(ax, policy, xlim, ylim, theta=theta, offset=goal)
+    if demos is not None:
+        for i in range(demos.n_demos):
+            ax.plot(*demos.positions[i].T, color="tab:orange", lw=1.5,
+                    label="demonstrations" if i == 0 else None)
+    gaussian_ellipses(ax, policy, offset=np.r_[goal, np.zeros(policy.means.shape[1] - 2)])
+    ax.plot(*ref.T, color="tab:red", lw=2, label="reference")
+    ax.plot(*np.asarray(x0)[:2], "ks", ms=7, label="start")
+    ax.plot(*goal, "k*", ms=10, label="goal")
+    ax.set_xlim(xlim)
+    ax.set_ylim(ylim)
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"x1 [{units}]")
+    ax.set_ylabel(f"x2 [{units}]")
+    ax.legend(loc="best", fontsize=7)
+    if title:
+        ax.set_title(title)
+    if own and path is not None:
+        return save_figure(fig, path)
+    return ax
+
+
+def save_figure(fig, path: str | os.PathLike) -> Path:
+    """Save a PNG atomically and close the figure."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.tight_layout()
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+# ------------------------------------------------------------------ learning runs
+def history_components(history: list[dict], stat: str = "mean") -> dict[str, np.ndarray]:
+    """``{component: (n_updates,)}`` from history records (keys ``<c>/<stat>``)."""
+    names = []
+    for rec in history:
+        for k in rec:
+            if k.endswith("/" + stat) and k.split("/")[0] not in names:
+                names.append(k.split("/")[0])
+    out = {}
+    for n in names:
+        vals = [rec.get(f"{n}/{stat}") for rec in history]
+        out[n] = np.array([np.nan if v is None else float(v) for v in vals])
+    return out
+
+
+def plot_learning_curves(history: list[dict], path, *, title: str | None = None,
+                         stat: str = "mean", ax=None, log: bool = True):
+    """Cost per component over updates (Rey Fig. 2 right / 7 right / 11 / 16)."""
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    comps = history_components(history, stat)
+    upd = np.arange(1, len(history) + 1)
+    for name, vals in comps.items():
+        style = dict(lw=2.2, color="k") if name == "total" else dict(lw=1.3)
+        if np.any(np.isfinite(vals) & (vals != 0)):
+            ax.plot(upd, np.abs(vals) if log else vals, label=name, **style)
+    nom = history_components(history, "noiseless").get("total")
+    if nom is not None and np.any(np.isfinite(nom)):
+        ax.plot(upd, np.abs(nom) if log else nom, "k--", lw=1, label="total (noiseless)")
+    if log:
+        ax.set_yscale("log")
+    ax.set_xlabel("update")
+    ax.set_ylabel(f"cost ({stat} over rollouts)")
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title)
+    if own:
+        return save_figure(fig, path)
+    return ax
+
+
+def draw_task(ax, task, offset=None) -> None:
+    """Via-points (crossed circles) and goal of a task's terms."""
+    from dsrl_drake.learning.tasks import GoalCost, ViaPointCost, ViaPointSetsCost
+
+    markers = ["x", "+"]
+    for term in task.terms:
+        if isinstance(term, ViaPointCost):
+            ax.plot(*term.points.T, "o", mfc="none", mec="k", ms=11, mew=1.5)
+            ax.plot(*term.points.T, "kx", ms=8)
+        elif isinstance(term, ViaPointSetsCost):
+            for i, s in enumerate(term.sets):
+                ax.plot(*s.T, "o", mfc="none", mec="k", ms=11, mew=1.5)
+                ax.plot(*s.T, "k" + markers[i % 2], ms=8)
+        elif isinstance(term, GoalCost):
+            ax.plot(*term.goal[:2], "o", mfc="none", mec="k", ms=11, mew=1.5)
+            ax.plot(*term.goal[:2], "kx", ms=8)
+
+
+def draw_walls(ax, walls) -> None:
+    """Obstacle boxes (world frame): a list of (lower, upper)."""
+    from matplotlib.patches import Rectangle
+
+    for lo, hi in walls:
+        ax.add_patch(Rectangle(lo, hi[0] - lo[0], hi[1] - lo[1], color="k", alpha=0.85))
+
+
+def plot_run_policy(problem, final_policy, x_initial, x_final, path, *, title=None,
+                    units: str | None = None):
+    """Final policy streamlines, Gaussians, task, initial (orange) / final (red) references."""
+    fig, ax = plt.subplots(figsize=(5.2, 4.6))
+    goal = final_policy.goal
+    arrays = [np.asarray(x_initial)[..., :2], np.asarray(x_final)[..., :2],
+              final_policy.means[:, :2] + goal]
+    sc = problem.config.scenario
+    if sc.obstacle:
+        arrays += [np.array([w.lower, w.upper], float) for w in sc.obstacle]
+    xlim, ylim = workspace_limits(*arrays)
+    streamlines(ax, final_policy, xlim, ylim, offset=goal, color="tab:blue", density=1.0)
+    gaussian_ellipses(ax, final_policy,
+                      offset=np.r_[goal, np.zeros(final_policy.means.shape[1] - 2)])
+    if sc.obstacle:
+        draw_walls(ax, [(w.lower, w.upper) for w in sc.obstacle])
+    for i, tr in enumerate(np.asarray(x_initial)):
+        ax.plot(*tr[:, :2].T, color="tab:orange", lw=1.8, label="initial" if i == 0 else None)
+    for i, tr in enumerate(np.asarray(x_final)):
+        ax.plot(*tr[:, :2].T, color="tab:red", lw=2.0, label="final" if i == 0 else None)
+        ax.plot(*tr[0, :2], "ks", ms=7)
+    draw_task(ax, problem.task)
+    ax.set_xlim(xlim)
+    ax.set_ylim(ylim)
+    ax.set_aspect("equal")
+    u = units or problem.config.units
+    ax.set_xlabel(f"x1 [{u}]")
+    ax.set_ylabel(f"x2 [{u}]")
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(title or problem.config.name)
+    return save_figure(fig, path)
