@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dsrl_drake.core.io import write_json
 from dsrl_drake.scenarios.digging import (
     DEFAULT_CONFIG_PATH,
     DiggingBackend,
@@ -38,8 +39,6 @@ from dsrl_drake.scenarios.digging import (
     load_digging_config,
     settle_bed,
 )
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cfg(duration: float, **gravel):
@@ -53,7 +52,7 @@ def rtf_alone(cfg, beds=None, label="") -> dict:
     policy = initial_policy(cfg)
     backend = DiggingBackend(policy, cfg, beds)
     t0 = time.perf_counter()
-    tb = backend.run(policy.theta[None], beds=[0])
+    tb = backend.run(policy.theta[None], situations=[0])
     wall = time.perf_counter() - t0
     sim = float(tb.extras["wall_time"][0, 0])
     return {"case": label, "rtf": cfg.episode.duration / sim, "sim_wall_s": sim,
@@ -82,9 +81,10 @@ def rtf_per_core(cfg, n_workers: int) -> dict:
 
 def learning_wall(workers: int | None) -> dict:
     from dsrl_drake.core.config import load_yaml
-    from dsrl_drake.runs.learning import run_learning
+    from dsrl_drake.resources import config_path
+    from dsrl_drake.runs import run_learning
 
-    cfg = load_yaml(ROOT / "experiments" / "configs" / "fig16_17_digging.yaml")
+    cfg = load_yaml(config_path("fig16_17_digging"))
     cfg["workers"] = workers
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> dict:
               f"{lw['robot_s']:.0f} s on the robot (ratio {lw['wall_s'] / lw['robot_s']:.2f})")
         result["learning"] = lw
     if args.out:
-        Path(args.out).write_text(json.dumps(result, indent=1))
+        write_json(args.out, result)
     return result
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from dsrl_drake.core.config import load_yaml
-from dsrl_drake.runs.learning import build_problem, load_config
+from dsrl_drake.runs import build_problem, load_config
 from dsrl_drake.runs.protocols import run_protocol
 
 CONFIGS = Path(__file__).resolve().parents[1] / "experiments" / "configs"

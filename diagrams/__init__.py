@@ -1,1 +1,1 @@
-"""Shipped with dsrl_drake as the package data dsrl_drake.resources.diagrams (see dsrl_drake/resources)."""
+"""Package data dsrl_drake.resources.diagrams (see dsrl_drake/resources)."""

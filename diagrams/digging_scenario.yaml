@@ -1,8 +1,9 @@
 # The digging scenario of Rey Sec. 6 (dsrl_drake.scenarios.digging.DiggingConfig,
-# loaded with pydrake.common.yaml.yaml_load_typed; unknown keys are errors).
-# SI units. Scene: diagrams/digging.dmd.yaml (iiwa 14 + shovel on the F/T weld +
-# gravel box) and the pebbles below. Why these numbers: docs in
-# dsrl_drake/scenarios/digging.py and the data script experiments/make_digging_data.py.
+# loaded by load_digging_config; unknown keys are errors). SI units. Scene:
+# diagrams/digging.dmd.yaml (iiwa 14 + shovel on the F/T weld + gravel box) and the
+# pebbles below. "plant" holds fields of Drake's MultibodyPlantConfig (+ directives).
+# Relative paths resolve against this file's folder first, then the package resources.
+# Why these numbers: docs/digging_design.md and experiments/make_digging_data.py.
 plant:
   time_step: 0.005              # plant = controller = policy = integrator period (s)
   contact_model: hydroelastic_with_fallback   # shovel (compliant) - pebble (rigid): hydroelastic

@@ -2,7 +2,7 @@
 
 A config (YAML) names the robot, the DMP (start, goal, duration, servo step, basis
 functions, initial gains and their bounds), the exploration, the PI² options and the
-task (cost terms of :mod:`dsrl_drake.policies.dmp`, Buchli Eq. (23)-(25)). :func:`run` trains
+task (cost terms of :mod:`dsrl_drake.learning.costs.dmp`, Buchli Eq. (23)-(25)). :func:`run` trains
 ``n_runs`` learners (seeds ``seed + i``) in lockstep on the Drake joint-PD scenario,
 keeps every update's theta, and evaluates the snapshot updates (0/30/100) with
 noiseless rollouts.
@@ -19,9 +19,11 @@ from typing import Any
 import numpy as np
 
 from dsrl_drake.core.config import from_dict, load_yaml, to_dict
-from dsrl_drake.learning.tasks import Task
-from dsrl_drake.policies.dmp import Dmp, DmpProblem, TimedViaPointCost, minimum_jerk
-from dsrl_drake.runs.learning import jsonable, train
+from dsrl_drake.core.io import jsonable
+from dsrl_drake.learning.costs import Task, TimedViaPointCost
+from dsrl_drake.learning.dmp import DmpProblem, dmp_pi2_config
+from dsrl_drake.policies.dmp import Dmp, minimum_jerk
+from dsrl_drake.runs import train
 from dsrl_drake.scenarios.joint_pd import DrakeJointPdBackend, JointPdConfig
 
 
@@ -70,11 +72,17 @@ def environment_problem(cfg, dmp: Dmp, environment) -> DmpProblem:
     task = Task.from_config(cfg.task)
     e = cfg.exploration
     var = dmp.exploration_variances(e.traj_std, np.sqrt(e.gain_var) * e.gain_unit_scale)
-    return DmpProblem(dmp, task, backend, var, dmp.pi2_config(**cfg.pi2))
+    return DmpProblem(dmp, task, backend, var, dmp_pi2_config(dmp, **cfg.pi2))
 
 
 @dataclass
-class ExplorationSpec:
+class DmpExplorationSpec:
+    """DMP exploration std per basis function (Buchli Sec. 4): reference and gain weights.
+
+    Not :class:`dsrl_drake.runs.ExplorationSpec` (GMR noise of Rey Sec. 4): a DMP's
+    variances are per weight block (:meth:`~dsrl_drake.policies.dmp.Dmp.exploration_variances`).
+    """
+
     traj_std: float | list[float] = 0.01   # rad: peak reference change per basis function
     gain_std: float | list[float] = 0.5    # Nm/rad: std of each gain weight
 
@@ -85,7 +93,7 @@ class ExperimentConfig:
     robot: dict
     dmp: DmpSpec
     task: dict
-    exploration: ExplorationSpec = field(default_factory=ExplorationSpec)
+    exploration: DmpExplorationSpec = field(default_factory=DmpExplorationSpec)
     pi2: dict = field(default_factory=dict)
     n_updates: int = 100
     snapshots: list[int] = field(default_factory=lambda: [0, 30, 100])
@@ -103,7 +111,7 @@ def build(cfg: ExperimentConfig) -> DmpProblem:
     backend = DrakeJointPdBackend(dmp, robot)
     task = Task.from_config(cfg.task)
     var = dmp.exploration_variances(cfg.exploration.traj_std, cfg.exploration.gain_std)
-    return DmpProblem(dmp, task, backend, var, dmp.pi2_config(**cfg.pi2))
+    return DmpProblem(dmp, task, backend, var, dmp_pi2_config(dmp, **cfg.pi2))
 
 
 def via_term(task: Task) -> TimedViaPointCost:
@@ -184,7 +192,7 @@ def run(cfg: ExperimentConfig, n_runs: int, seed: int, n_updates: int | None = N
 
 
 def _take(tb, rows):
-    from dsrl_drake.learning.tasks import TrajectoryBatch
+    from dsrl_drake.learning.costs import TrajectoryBatch
 
     return TrajectoryBatch(x=tb.x[rows], dt=tb.dt, policy_states=tb.policy_states[rows],
                            stiffness=tb.stiffness[rows], velocities=tb.velocities[rows],

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from tqdm import tqdm
 
-CONFIGS = Path(__file__).resolve().parent / "configs"
+from dsrl_drake.resources import resource_dir
+
+#: The shipped experiment configs (``dsrl_drake.resources``: a checkout or a wheel).
+CONFIGS = resource_dir("experiments") / "configs"
 
 
 def parser(description: str, *, runs: int, updates: int | None,

@@ -30,13 +30,13 @@ from _buchli import (  # noqa: E402
     train_runs,
 )
 from _cli import CONFIGS, Progress, parser  # noqa: E402
-from dsrl_drake.runs.learning import jsonable  # noqa: E402
 
 from dsrl_drake.core.config import from_dict, load_yaml, to_dict  # noqa: E402
-from dsrl_drake.learning.tasks import Task  # noqa: E402
-from dsrl_drake.policies.dmp import DmpProblem  # noqa: E402
+from dsrl_drake.core.io import jsonable  # noqa: E402
+from dsrl_drake.learning.costs import SwitchFlippedCost, Task  # noqa: E402
+from dsrl_drake.learning.dmp import DmpProblem  # noqa: E402
 from dsrl_drake.runs.protocols import write_json  # noqa: E402
-from dsrl_drake.scenarios.switch_door import LightSwitchEnvironment, SwitchConfig, SwitchFlippedCost  # noqa: E402
+from dsrl_drake.scenarios.switch_door import LightSwitchEnvironment, SwitchConfig  # noqa: E402
 
 CONFIG = CONFIGS / "buchli_switch.yaml"
 

@@ -33,7 +33,7 @@ import numpy as np
 from _cli import CONFIGS
 
 from dsrl_drake.core.config import load_yaml
-from dsrl_drake.runs.learning import build_problem, evaluate_on_beds, load_config, run_learning
+from dsrl_drake.runs import build_problem, evaluate_on_beds, load_config, run_learning
 from dsrl_drake.runs.protocols import write_json
 
 CONFIG = CONFIGS / "fig16_17_digging.yaml"

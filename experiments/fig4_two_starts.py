@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from _cli import CONFIGS, Progress, parser
 
-from dsrl_drake.learning.tasks import via_distances
+from dsrl_drake.learning.costs import via_distances
 from dsrl_drake.runs.protocols import run_protocol, write_json
 from dsrl_drake.viz.plots import plot_learning_curves, plot_run_policy
 

@@ -20,8 +20,8 @@ from scipy.interpolate import CubicSpline  # noqa: E402
 
 from dsrl_drake.core.config import load_yaml  # noqa: E402
 from dsrl_drake.demos.demonstrations import Demonstrations  # noqa: E402
+from dsrl_drake.learning.costs import min_path_length  # noqa: E402
 from dsrl_drake.learning.exploration import seds_conditions  # noqa: E402
-from dsrl_drake.learning.tasks import min_path_length  # noqa: E402
 from dsrl_drake.runs.protocols import run_protocol, write_json  # noqa: E402
 from dsrl_drake.viz.plots import (  # noqa: E402
     draw_walls,

@@ -29,14 +29,15 @@ Examples
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from dsrl_drake.core.io import write_json
 from dsrl_drake.plants.digging import load_digging_demos, save_digging_demos
+from dsrl_drake.resources import package_root
 from dsrl_drake.scenarios.digging import (
     DEFAULT_CONFIG_PATH,
     Bed,
@@ -45,7 +46,7 @@ from dsrl_drake.scenarios.digging import (
     load_digging_config,
     settle_bed,
 )
-from dsrl_drake.scenarios.models import GRAVEL_BOX_INNER, SHOVEL_BLADE_INNER, package_root
+from dsrl_drake.scenarios.models import GRAVEL_BOX_INNER, SHOVEL_BLADE_INNER
 
 
 def bed_numbers(cfg, bed: Bed) -> dict:
@@ -133,8 +134,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{time.perf_counter() - t0:.0f} s", flush=True)
             summary["evaluate"][str(s0)] = {"payload": W.tolist(), "fraction": frac.tolist(),
                                             "cost": tot}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / args.summary).write_text(json.dumps(summary, indent=1))
+    write_json(out / args.summary, summary)
     return 0
 
 

@@ -29,17 +29,11 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from _cli import CONFIGS, Progress  # noqa: E402
-from dsrl_drake.runs.learning import (  # noqa: E402
-    DemoSpec,
-    ExplorationSpec,
-    _load_demos,
-    build_sampler,
-    train,
-)
 
 from dsrl_drake.core.config import ConfigError, from_dict, load_yaml, to_dict  # noqa: E402
+from dsrl_drake.learning.costs import Task, via_distances  # noqa: E402
+from dsrl_drake.learning.dmp import DmpProblem, dmp_pi2_config  # noqa: E402
 from dsrl_drake.learning.pi2 import Pi2Config, Pi2Learner  # noqa: E402
-from dsrl_drake.learning.tasks import Task, via_distances  # noqa: E402
 from dsrl_drake.plants.comparison import (  # noqa: E402
     DmpFamily,
     GmrFamily,
@@ -52,7 +46,14 @@ from dsrl_drake.plants.comparison import (  # noqa: E402
     task_for,
     with_constant_stiffness,
 )
-from dsrl_drake.policies.dmp import Dmp, DmpProblem  # noqa: E402
+from dsrl_drake.policies.dmp import Dmp  # noqa: E402
+from dsrl_drake.runs import (  # noqa: E402
+    DemoSpec,
+    ExplorationSpec,
+    build_sampler,
+    load_demos,
+    train,
+)
 from dsrl_drake.runs.protocols import write_json  # noqa: E402
 
 CONFIG = CONFIGS / "side_by_side.yaml"
@@ -75,7 +76,7 @@ class DmpSpec:
 
 @dataclass
 class GmrSpec:
-    exploration: dict = field(default_factory=dict)   # dsrl_drake.runs.learning.ExplorationSpec
+    exploration: dict = field(default_factory=dict)   # dsrl_drake.runs.ExplorationSpec
     pi2: dict = field(default_factory=dict)
     closed_loop_anchor: float = 1.0
 
@@ -220,7 +221,7 @@ def run_platform(cfg: SideBySideConfig, p: PlatformSpec, velocity_field, demos) 
     dmp = build_dmp(p, demos, start_w, goal_w)
     fam_dmp = DmpFamily(dmp)
     be_dmp = make_backend(p, fam_dmp, start_w)
-    pi2_dmp = dmp.pi2_config(**{**p.dmp.pi2, "n_rollouts": p.n_rollouts})
+    pi2_dmp = dmp_pi2_config(dmp, **{**p.dmp.pi2, "n_rollouts": p.n_rollouts})
     prob_dmp = DmpProblem(dmp, task, be_dmp, fam_dmp.variances(p.dmp.traj_std, p.dmp.gain_std),
                           pi2_dmp)
     th_dmp, curve_dmp = _train(prob_dmp, [prob_dmp.make_learner(s) for s in seeds],
@@ -265,7 +266,7 @@ def run_platform(cfg: SideBySideConfig, p: PlatformSpec, velocity_field, demos) 
             off = pert.goal_offsets(2, p.dt, p.n_steps)[-1]
             tk = task_for(task, off)
             for store, (be, th) in ((results, final[row]), (results0, initial[row])):
-                tb = be.run(th, perturbation=pert)
+                tb = be.run(th, situations=pert)
                 tot = tk.cost(tb).totals()
                 cost = sum(tot.values())
                 cost = np.where(tb.failed, np.nan, cost)
@@ -424,7 +425,7 @@ def render_markdown(name: str, platforms) -> str:
 # ------------------------------------------------------------------------ main
 def run(cfg: SideBySideConfig, out: Path) -> dict:
     t0 = time.perf_counter()
-    demos = _load_demos(cfg.demos, None)
+    demos = load_demos(cfg.demos, None)
     field = fit_velocity_field(cfg, demos)
     t_fit = time.perf_counter() - t0
     reports = []

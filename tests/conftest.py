@@ -1,15 +1,24 @@
 import os
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from dsrl_drake.demos.demonstrations import load_lasa
-from dsrl_drake.policies.gmr import GmrPolicy
-from dsrl_drake.viz import meshcat_viz as viz
+# tests/ on sys.path, so the tests import their shared helpers as ``support.<module>``
+# (tests/support/ is test code, not part of the package)
+_TESTS = str(Path(__file__).resolve().parent)
+if _TESTS not in sys.path:
+    sys.path.insert(0, _TESTS)
+
+from support.chromium import HeadlessChromium, find_chromium  # noqa: E402
+
+from dsrl_drake.demos.demonstrations import load_lasa  # noqa: E402
+from dsrl_drake.policies.gmr import GmrPolicy  # noqa: E402
 
 #: CI=true turns a missing browser into a failure instead of a skip.
 IN_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
-CHROMIUM = viz.find_chromium()
+CHROMIUM = find_chromium()
 
 
 @pytest.fixture(scope="session")
@@ -34,5 +43,5 @@ def browser():
         if IN_CI:
             pytest.fail(f"CI=true: {msg}")
         pytest.skip(msg)
-    with viz.HeadlessChromium(CHROMIUM) as b:
+    with HeadlessChromium(CHROMIUM) as b:
         yield b

@@ -68,6 +68,17 @@ def test_save_load_roundtrip(tmp_path):
     assert (e.units, e.name) == ("mm", "x")
     with pytest.raises(FileNotFoundError, match="not found"):
         Demonstrations.load(tmp_path / "missing.npz")
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["demos.npz"]  # no temporary left
+
+
+def test_load_names_a_truncated_or_foreign_file(tmp_path):
+    p = Demonstrations(**_demo()).save(tmp_path / "demos.npz")
+    p.write_bytes(p.read_bytes()[:-30])  # truncated: the zip directory is gone
+    with pytest.raises(ValueError, match="demos.npz"):
+        Demonstrations.load(p)
+    np.savez(tmp_path / "other.npz", a=np.zeros(3))
+    with pytest.raises(ValueError, match="other.npz is not a demonstrations file"):
+        Demonstrations.load(tmp_path / "other.npz")
 
 
 @pytest.mark.parametrize("shape", LASA_SHAPES)

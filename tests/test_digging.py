@@ -5,15 +5,19 @@ pebbles, 1 s episode, 2 rollouts); beds for it are settled here.
 """
 
 import pickle
+import shutil
 
 import numpy as np
 import pytest
+import yaml
 
 from dsrl_drake.core.config import ConfigError
 from dsrl_drake.demos.demonstrations import Demonstrations
-from dsrl_drake.learning.tasks import Task, TrajectoryBatch, make_term
+from dsrl_drake.learning.costs import Task, TrajectoryBatch, make_term
+from dsrl_drake.learning.costs import digging as DC
 from dsrl_drake.plants import digging as D
 from dsrl_drake.policies.gmr import pack_theta
+from dsrl_drake.resources import package_root
 from dsrl_drake.scenarios import digging as S
 from dsrl_drake.scenarios.models import SHOVEL_BLADE_INNER
 
@@ -67,6 +71,9 @@ def test_shipped_configs_load_and_state_the_scene(smoke_cfg):
     ({"extra": 1}, r"unknown key\(s\) \['extra'\]"),
     ({"gravel": {"count": "ten"}}, r"gravel.count: expected int"),
     ({"plant": {"time_step": -0.005}}, r"plant.time_step"),
+    ({"plant": {"bogus": 1}}, r"plant: unknown key\(s\) \['bogus'\]"),
+    ({"plant": {"discrete_contact_approximation": "magic"}},
+     r"plant.discrete_contact_approximation"),
     ({"gravel": {"joint": "hinged"}}, r"gravel.joint"),
     ({"gravel": {"planes": [0.0, 0.02]}}, r"gravel.planes: spacing"),
     ({"controller": {"s_min": 500.0, "s_max": 100.0}}, r"controller"),
@@ -106,11 +113,11 @@ def test_payload_and_force_terms_against_hand_computation():
     W = np.maximum(wrench[:, 0, -2:, 5].mean(axis=1) - empty, 0.0)
     assert W[1] == 0.0 and W[0] > 0
     tb = _batch(wrench, empty=empty)
-    pay = D.PayloadCost(target=8.0, window=2)
+    pay = DC.PayloadCost(target=8.0, window=2)
     np.testing.assert_allclose(pay.payload(tb)[:, 0], W)
     np.testing.assert_allclose(pay(tb)[:, 0], 8.0 - W)           # W_target - W
-    np.testing.assert_allclose(D.payload_weight(wrench, empty, 2)[:, 0], W)
-    force = D.InteractionForceCost(weight=1e-6, window=2)(tb)    # (2, 1, n)
+    np.testing.assert_allclose(DC.payload_weight(wrench, empty, 2)[:, 0], W)
+    force = DC.InteractionForceCost(weight=1e-6, window=2)(tb)    # (2, 1, n)
     for r in range(2):
         for i in range(1, n1):
             f = wrench[r, 0, i, 3:].copy()
@@ -121,7 +128,7 @@ def test_payload_and_force_terms_against_hand_computation():
     del tb2.extras["empty_weight"]
     with pytest.raises(ValueError, match="empty_weight"):
         pay(tb2)
-    np.testing.assert_allclose(D.PayloadCost(target=8.0, window=2, empty_weight=empty)(tb2),
+    np.testing.assert_allclose(DC.PayloadCost(target=8.0, window=2, empty_weight=empty)(tb2),
                                pay(tb))
     with pytest.raises(ValueError, match="wrench"):
         pay(TrajectoryBatch(x=np.zeros((1, 1, 3, 3)), dt=0.1))
@@ -135,7 +142,7 @@ def test_digging_task_is_eq35():
     s = rng.uniform(100, 500, size=(1, 1, n1 - 1, 1))
     wrench = rng.normal(size=(1, 1, n1, 6))
     wrench[..., 5] += 12.0
-    task = D.digging_task(9.0, window=1)
+    task = DC.digging_task(9.0, window=1)
     assert isinstance(task, Task) and task.R == 1e-12
     tot = task.cost(_batch(wrench, x=x, s=s, v=v, empty=empty, dt=dt)).totals()
     W = max(wrench[0, 0, -1, 5] - empty, 0.0)
@@ -151,8 +158,8 @@ def test_digging_task_is_eq35():
 
 
 def test_cost_terms_registered():
-    assert isinstance(make_term({"type": "payload", "target": 3.5}), D.PayloadCost)
-    assert isinstance(make_term({"type": "interaction_force"}), D.InteractionForceCost)
+    assert isinstance(make_term({"type": "payload", "target": 3.5}), DC.PayloadCost)
+    assert isinstance(make_term({"type": "interaction_force"}), DC.InteractionForceCost)
 
 
 def test_level_fill_weight():
@@ -250,7 +257,7 @@ def test_weld_reading_equals_payload_weight_static(smoke_cfg, smoke_policy):
     centres, _ = h.sleeper.centres_and_speeds(h.plant_context)
     assert np.all(h.sleeper.shovel_distance(h.plant_context, centres)[in_blade] < 2e-3)
     weight = masses[in_blade].sum() * 9.81
-    W = D.payload_weight(out["wrench"], h.empty_weight, smoke_cfg.payload_window_steps)
+    W = DC.payload_weight(out["wrench"], h.empty_weight, smoke_cfg.payload_window_steps)
     assert W == pytest.approx(weight, rel=0.02)
     # and the reading is the weight in world: no horizontal force at rest
     np.testing.assert_allclose(out["wrench"][-1, 3:5], 0.0, atol=0.05 * weight)
@@ -292,11 +299,12 @@ def test_backend_batch_layout_beds_and_costs(smoke_backend, smoke_cfg):
     assert costs.per_step["stiffness"].shape == (N, n)
     # explicit beds, non-finite theta -> failed
     th[1, 0] = np.nan
-    tb = smoke_backend.run(th, beds=np.array([1, 0]))
+    tb = smoke_backend.run(th, situations=np.array([1, 0]))
     np.testing.assert_array_equal(tb.extras["bed"][:, 0], [1, 0])   # kept for failures
     assert tb.failed.tolist() == [False, True] and np.isnan(tb.x[1]).all()
+    assert smoke_backend.last_failures == {1: "non-finite theta"}
     with pytest.raises(ValueError, match="beds"):
-        smoke_backend.run(th, beds=np.array([0, 5]))
+        smoke_backend.run(th, situations=np.array([0, 5]))
 
 
 def test_spec_is_picklable_and_builds(smoke_policy, smoke_cfg, smoke_beds, tmp_path):
@@ -334,3 +342,93 @@ def test_weld_wrench_sensor_system_rotates_the_reaction_to_world(smoke_backend):
     w = sensor.get_output_port().Eval(ctx)
     np.testing.assert_allclose(w, np.r_[R @ F.rotational(), R @ F.translational()],
                                atol=1e-9)
+
+
+def test_worker_spec_rebuilds_the_same_backend(smoke_backend):
+    spec = pickle.loads(pickle.dumps(smoke_backend.worker_spec()))
+    assert spec.factory == "dsrl_drake.scenarios.digging:build_digging_backend"
+    assert spec.n_params == smoke_backend.n_params
+    twin = spec.build()
+    assert twin.n_beds == smoke_backend.n_beds and twin.bed_mode == smoke_backend.bed_mode
+    assert twin.cfg == smoke_backend.cfg
+    th = np.zeros((1, smoke_backend.n_params))
+    a = smoke_backend.run(th, situations=np.array([1]))
+    b = twin.run(th, situations=np.array([1]))
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.extras["wrench"], b.extras["wrench"])
+
+
+# ------------------------------------------------------------------ the plant
+def test_built_plant_keeps_the_scene_settings(smoke_backend):
+    """The digging plant's settings, as the scene set them before it used Drake's
+    MultibodyPlantConfig (5 ms, SAP, hydroelastic with fallback; Drake's defaults
+    for the rest), hard-coded."""
+    from pydrake.geometry import HydroelasticContactRepresentation
+    from pydrake.multibody.plant import (
+        ContactModel,
+        DiscreteContactApproximation,
+        DiscreteContactSolver,
+    )
+
+    plant = smoke_backend.handle.plant
+    assert plant.time_step() == 0.005
+    assert plant.get_contact_model() == ContactModel.kHydroelasticWithFallback
+    assert plant.get_discrete_contact_approximation() == DiscreteContactApproximation.kSap
+    assert plant.get_discrete_contact_solver() == DiscreteContactSolver.kSap
+    assert plant.get_sap_near_rigid_threshold() == 1.0
+    assert plant.get_contact_surface_representation() == \
+        HydroelasticContactRepresentation.kPolygon
+    assert plant.get_adjacent_bodies_collision_filters() is True
+    assert plant.has_sampled_output_ports() is True
+    # penetration_allowance 1e-3 sets the penalty time scale (with the plant's masses)
+    assert plant.get_contact_penalty_method_time_scale() == pytest.approx(
+        0.010096375546923044, rel=1e-12)
+    for path in (S.DEFAULT_CONFIG_PATH, S.SMOKE_CONFIG_PATH):
+        mb = S.load_digging_config(path).plant.multibody
+        assert (mb.time_step, mb.contact_model, mb.discrete_contact_approximation,
+                mb.penetration_allowance, mb.stiction_tolerance, mb.sap_near_rigid_threshold,
+                mb.contact_surface_representation, mb.use_sampled_output_ports,
+                mb.adjacent_bodies_collision_filters) == (
+            0.005, "hydroelastic_with_fallback", "sap", 1e-3, 1e-4, 1.0, "polygon", True, True)
+
+
+def test_plant_section_takes_multibody_plant_config_fields():
+    cfg = S.load_digging_config({"plant": {"penetration_allowance": 0.002,
+                                           "stiction_tolerance": 0.001}})
+    mb = cfg.plant.multibody
+    assert (mb.penetration_allowance, mb.stiction_tolerance) == (0.002, 0.001)
+    assert (cfg.plant.time_step, mb.discrete_contact_approximation) == (0.005, "sap")
+    back = S.load_digging_config(pickle.loads(pickle.dumps(cfg)).to_dict())
+    assert back.plant == cfg.plant and back.to_dict() == cfg.to_dict()
+
+
+# ------------------------------------------------------------------ resources
+def test_scene_paths_resolve_against_the_yaml_folder(tmp_path, monkeypatch, smoke_cfg,
+                                                     smoke_policy, smoke_beds):
+    """A scene YAML copied with its bed, demos and directives, relative paths, loaded from
+    another working directory; the shipped data/... paths resolve in the package."""
+    scene_dir = tmp_path / "scene"
+    smoke_beds[1].save(scene_dir / "beds" / "mine.npz")
+    shutil.copy(package_root() / "data" / "digging" / "demos.npz", scene_dir / "demos.npz")
+    shutil.copy(package_root() / "diagrams" / "digging.dmd.yaml", scene_dir / "fixed.dmd.yaml")
+    raw = yaml.safe_load(S.SMOKE_CONFIG_PATH.read_text())
+    raw["plant"]["directives"] = "fixed.dmd.yaml"
+    raw.update(beds=["beds/mine.npz"], demos="demos.npz")
+    (scene_dir / "scene.yaml").write_text(yaml.safe_dump(raw))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    cfg = S.load_digging_config("../scene/scene.yaml")
+    assert cfg.beds == [str((scene_dir / "beds" / "mine.npz").resolve())]
+    assert cfg.resolve(cfg.demos) == (scene_dir / "demos.npz").resolve()
+    assert cfg.resolve(cfg.plant.directives) == (scene_dir / "fixed.dmd.yaml").resolve()
+    bed = S.load_beds(cfg.beds, cfg)[0]
+    assert bed.digest() == smoke_beds[1].digest()
+    assert S.initial_policy(cfg).n_params == smoke_policy.n_params
+    backend = S.DiggingBackend(smoke_policy, cfg)
+    assert backend.n_beds == 1 and backend.beds[0].digest() == smoke_beds[1].digest()
+    # the shipped config's paths are package-relative and resolve there, from any cwd
+    shipped = S.load_digging_config(S.DEFAULT_CONFIG_PATH)
+    assert shipped.beds[0] == "data/digging/beds/bed_0.npz"
+    assert shipped.resolve(shipped.beds[0]) == package_root() / "data/digging/beds/bed_0.npz"
+    assert shipped.resolve(shipped.beds[0]).is_file()

@@ -12,15 +12,16 @@ import urllib.request
 
 import numpy as np
 import pytest
+from support.chromium import image_difference
 
+from dsrl_drake import viz
 from dsrl_drake.cli import main as cli
 from dsrl_drake.cli import viz_commands as cli_viz
 from dsrl_drake.core.config import ConfigError, dump_yaml, load_yaml
+from dsrl_drake.runs import load_config, run_learning
 from dsrl_drake.runs.digging_demo import demo_digging, demo_digging_config
-from dsrl_drake.runs.learning import load_config, run_learning
 from dsrl_drake.runs.replay import replay_run
 from dsrl_drake.scenarios import digging as S
-from dsrl_drake.viz import meshcat_viz as viz
 
 # Screenshot of the smoke replay (800 x 600, swiftshader WebGL) vs an empty page with
 # the same camera, measured here: 7.8 % of the pixels changed, mean |diff| 6.1 levels
@@ -132,12 +133,12 @@ def test_digging_replay_renders_in_headless_chromium(smoke_run, tmp_path, browse
     page = replay_run(smoke_run, out=tmp_path / "dig.html")
     mc = viz.start_meshcat(0)
     viz.set_perspective_view(mc)
-    empty = viz.write_text_atomic(tmp_path / "empty.html", mc.StaticHtml())
+    empty = viz.write_html(tmp_path / "empty.html", mc.StaticHtml())
     shot = browser.render(page)
     blank = browser.render(empty)  # (the empty page's render noise: test_viz.py)
     assert shot.errors == [] and blank.errors == [], (shot.errors, blank.errors)
     assert shot.image.shape == (600, 800, 3)
-    diff = viz.image_difference(shot.image, blank.image)
+    diff = image_difference(shot.image, blank.image)
     print(f"digging replay vs empty: {diff}")
     assert diff.changed_fraction >= MIN_CHANGED, diff
     assert diff.mean_abs >= MIN_MEAN_ABS, diff
@@ -225,7 +226,7 @@ def test_demo_digging_runs_on_the_smoke_scene(smoke_scene, tmp_path):
     summary = json.loads((run / "summary.json").read_text())
     assert summary["n_updates"] == 1 and summary["n_beds"] == 1
     cfg = load_config(run / "config.yaml")
-    assert cfg.parallel == "pool" and cfg.workers == 2 and cfg.pi2["n_rollouts"] == 2
+    assert cfg.parallel == "pool" and cfg.workers == 2 and cfg.pi2.n_rollouts == 2
     info = json.loads((run / "replay_update_1.json").read_text())
     assert info["total"] == pytest.approx(summary["final"]["per_bed"][0], rel=1e-9)
     assert info["payload"] == pytest.approx(summary["final"]["payload_per_bed"][0], rel=1e-9,

@@ -5,23 +5,20 @@ import math
 import numpy as np
 import pytest
 
-from dsrl_drake.learning.exploration import DiagonalNoise
-from dsrl_drake.learning.pi2 import Pi2Config, Pi2Learner, RolloutResult, cost_weights
-from dsrl_drake.learning.tasks import Task, TrajectoryBatch, make_term
-from dsrl_drake.policies.dmp import (
-    DEFAULT_ALPHA_S,
-    Dmp,
-    DmpControl,
-    DmpProblem,
+from dsrl_drake.learning.costs import (
     EndEffectorAccelerationCost,
     GainCost,
-    NumpyDmpBackend,
-    PhaseBasis,
+    Task,
     TimedViaPointCost,
-    minimum_jerk,
-    variable_gain_pd_torque,
+    TrajectoryBatch,
+    make_term,
 )
-from dsrl_drake.runs.learning import train
+from dsrl_drake.learning.dmp import DmpControl, DmpProblem, dmp_pi2_config
+from dsrl_drake.learning.exploration import DiagonalNoise
+from dsrl_drake.learning.pi2 import Pi2Config, Pi2Learner, RolloutResult, cost_weights
+from dsrl_drake.plants.joint_pd import NumpyDmpBackend, variable_gain_pd_torque
+from dsrl_drake.policies.dmp import DEFAULT_ALPHA_S, Dmp, PhaseBasis, minimum_jerk
+from dsrl_drake.runs import train
 
 Q0 = [0.0, 0.3, 2.0]
 G = [-0.6, 0.8, 1.4]
@@ -178,7 +175,7 @@ def test_exploration_variances_give_the_requested_reference_noise(dmp):
 
 # ------------------------------------------------------------------ PI² plumbing
 def test_control_matrix_dense_and_structured_agree(dmp):
-    cm = dmp.control_model()
+    cm = DmpControl(dmp)
     assert isinstance(cm, DmpControl) and cm.n_out == 6
     s = dmp.phases[[0, 100, 500, 999]][:, None]
     G_ = cm(s)
@@ -222,7 +219,7 @@ def test_time_averaged_update_is_buchli_table_1():
     cfg = Pi2Config(n_rollouts=N, update="pi2", annealing="none", R=0.0, seed=3)
     sampler = DiagonalNoise(np.full(P, 0.3))
     res = _tiny_result(d, rng, N)
-    lr = Pi2Learner(d.theta, sampler, cfg, control_matrix=d.control_model(),
+    lr = Pi2Learner(d.theta, sampler, cfg, control_matrix=DmpControl(d),
                     basis_activation=d.basis_activation)
     _, eps = lr.ask()
     lr.tell(res)
@@ -246,7 +243,7 @@ def test_time_averaged_update_is_buchli_table_1():
         den += (T - i) * w
     np.testing.assert_allclose(lr.theta - d.theta, num / den, rtol=1e-10, atol=1e-12)
     # same update through the dense control matrix (no structured products)
-    lr2 = Pi2Learner(d.theta, sampler, cfg, control_matrix=lambda x: d.control_model()(x),
+    lr2 = Pi2Learner(d.theta, sampler, cfg, control_matrix=lambda x: DmpControl(d)(x),
                      basis_activation=d.basis_activation)
     lr2.ask()
     lr2.tell(res)
@@ -254,7 +251,7 @@ def test_time_averaged_update_is_buchli_table_1():
 
 
 def test_pi2_config_defaults_follow_table_1(dmp):
-    cfg = dmp.pi2_config(n_rollouts=4)
+    cfg = dmp_pi2_config(dmp, n_rollouts=4)
     assert cfg.update == "pi2" and cfg.annealing == "decay" and cfg.R == 0.0
     assert cfg.temperature == "range" and cfg.h == 10.0
     lo, hi = cfg.bounds
@@ -344,7 +341,7 @@ def test_pi2_learns_joint_via_points_kinematically(dmp):
                                                targets=[[-0.2], [0.4], [1.5]],
                                                indices=[[0], [1], [2]])])
     pb = DmpProblem(dmp, task, NumpyDmpBackend(dmp), dmp.exploration_variances(0.02, 0.5),
-                    dmp.pi2_config(n_rollouts=4))
+                    dmp_pi2_config(dmp, n_rollouts=4))
     lrs = [pb.make_learner(s) for s in (0, 1)]
     hist = train(pb, lrs, 40)
     for h, lr in zip(hist, lrs):

@@ -10,9 +10,10 @@ import pytest
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
-from dsrl_drake.learning.tasks import Task, TrajectoryBatch
+from dsrl_drake.learning.costs import DoorOpeningCost, Task, TrajectoryBatch
+from dsrl_drake.plants.fixtures import regularized_coulomb
 from dsrl_drake.scenarios.models import models_dir
-from dsrl_drake.scenarios.switch_door import DoorOpeningCost, HingeFriction, regularized_coulomb
+from dsrl_drake.systems.fixtures import HingeFriction
 
 EXP = Path(__file__).resolve().parents[1] / "experiments"
 

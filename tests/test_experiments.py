@@ -43,7 +43,7 @@ def test_experiment_smoke(tmp_path, name, extra, files):
 def test_fig6_8_min_path_length_matches_config():
     """The subtracted minimal path length in the config is the one of our geometry."""
     from dsrl_drake.core.config import load_yaml
-    from dsrl_drake.learning.tasks import min_path_length
+    from dsrl_drake.learning.costs import min_path_length
 
     cfg = load_yaml(EXP / "configs" / "fig6_8_constrained_reaching.yaml")
     walls = [(w["lower"], w["upper"]) for w in cfg["scenario"]["obstacle"]]

@@ -16,11 +16,10 @@ import numpy as np
 import pytest
 
 from dsrl_drake.core.config import load_yaml
-from dsrl_drake.learning.tasks import StiffnessCost, TrajectoryBatch, via_distances
+from dsrl_drake.learning.costs import StiffnessCost, TrajectoryBatch, via_distances
 from dsrl_drake.plants.point_mass import HalfPlaneSpec, nearest_point_on_polyline
 from dsrl_drake.policies.gmr import rollout
-from dsrl_drake.runs.learning import build_problem, evaluate, load_config
-from dsrl_drake.runs.protocols import run_protocol
+from dsrl_drake.runs import build_problem, evaluate, load_config, run_protocol
 from dsrl_drake.runs.stiffness_report import (
     CONFIGS,
     demo_divergent_field,

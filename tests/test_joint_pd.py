@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dsrl_drake.learning.tasks import Task
-from dsrl_drake.policies.dmp import Dmp, DmpProblem, GainCost, TimedViaPointCost
-from dsrl_drake.runs.learning import train
+from dsrl_drake.learning.costs import GainCost, Task, TimedViaPointCost
+from dsrl_drake.learning.dmp import DmpProblem, dmp_pi2_config
+from dsrl_drake.policies.dmp import Dmp
+from dsrl_drake.runs import train
 from dsrl_drake.scenarios.joint_pd import (
     DrakeJointPdBackend,
     JointPdConfig,
@@ -136,11 +137,32 @@ def test_backend_batch_layout_and_bad_input(phantom):
         JointPdConfig("nao")
 
 
+def test_backend_fails_bad_rollouts_and_rebuilds_from_its_worker_spec(phantom):
+    """One failure policy (run_each): a NaN theta is failed, NaN-filled, its reason kept;
+    the picklable worker spec rebuilds a backend giving the same rollouts, bit for bit."""
+    import pickle
+
+    dmp = phantom.dmp
+    th = np.stack([dmp.theta, np.full_like(dmp.theta, np.nan), dmp.theta + 0.01])
+    tb = phantom.run(th)
+    assert tb.failed.tolist() == [False, True, False]
+    assert np.all(np.isnan(tb.x[1])) and np.all(np.isnan(tb.extras["tau"][1]))
+    assert np.all(np.isfinite(tb.x[[0, 2]]))
+    assert phantom.last_reasons == {1: "non-finite theta"}
+    np.testing.assert_array_equal(tb.policy_states[1], tb.policy_states[0])  # phases stay
+    spec = pickle.loads(pickle.dumps(phantom.worker_spec()))
+    twin = spec.build().run(th[[0, 2]])
+    np.testing.assert_array_equal(twin.x, tb.x[[0, 2]])
+    np.testing.assert_array_equal(twin.extras["ee"], tb.extras["ee"][[0, 2]])
+    with pytest.raises(ValueError, match="situation"):
+        phantom.run(th[:1], situations=np.array([1]))  # one situation only
+
+
 def test_pi2_on_the_drake_arm_reduces_the_via_cost(phantom):
     dmp = phantom.dmp
     task = Task([GainCost(), TimedViaPointCost(times=[0.3], targets=[[-0.2]], indices=[[0]])])
     pb = DmpProblem(dmp, task, phantom, dmp.exploration_variances(0.01, 0.5),
-                    dmp.pi2_config(n_rollouts=4))
+                    dmp_pi2_config(dmp, n_rollouts=4))
     lr = pb.make_learner(0)
     hist = train(pb, [lr], 6)[0]
     assert hist[-1]["via/noiseless"] < 0.7 * hist[0]["via/noiseless"]

@@ -1,7 +1,7 @@
 """Parallel backends: process pool and Ray == in-process, bit for bit; failures retried once.
 
 Runs on the cheap point mass (Drake and numpy) and the kinematic reference
-scenario. The failure paths use :mod:`dsrl_drake.rollouts._testing` (a backend
+scenario. The failure paths use :mod:`support.flaky` (``tests/support/``: a backend
 that kills its worker, raises or returns NaN on sentinel thetas). The Ray tests
 skip only if Ray is missing outside CI (``CI=true``: they fail instead).
 """
@@ -14,20 +14,15 @@ import pickle
 
 import numpy as np
 import pytest
+from support import flaky as T
 
-from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.learning.costs import TrajectoryBatch
 from dsrl_drake.plants.point_mass import HalfPlaneSpec, PointMassConfig, Situation
 from dsrl_drake.policies.gmr import GmrPolicy
-from dsrl_drake.rollouts import _testing as T
 from dsrl_drake.rollouts.base import RolloutBackend
-from dsrl_drake.rollouts.parallel import (
-    BackendSpec,
-    ProcessPoolBackend,
-    build_point_mass_backend,
-    point_mass_spec,
-    reference_spec,
-    spec_for,
-)
+from dsrl_drake.rollouts.parallel import BackendSpec, ProcessPoolBackend
+from dsrl_drake.scenarios.point_mass import build_point_mass_backend, point_mass_spec
+from dsrl_drake.scenarios.reference_2d import reference_spec
 
 N_ROLLOUTS = 7  # odd: uneven chunks
 SEEDS = np.arange(100, 100 + N_ROLLOUTS)
@@ -136,7 +131,7 @@ def ray_flaky(flaky):
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     assert not ray.is_initialized()
     rb = RayBackend(flaky["make_spec"](), n_workers=2, cpus_per_worker=0.5,
-                    init_kwargs=dict(log_to_driver=False))
+                    init_kwargs=dict(log_to_driver=False), sys_path=[T.TESTS_DIR])
     yield rb
     rb.close()
     assert not ray.is_initialized()
@@ -151,13 +146,14 @@ def test_spec_round_trip(scen, name):
     th = scen["thetas"][name]
     assert_same(back.build().run(th, SEEDS), scen["expected"][name])
     # the spec of an in-process backend rebuilds the same backend
-    assert_same(spec_for(scen["in_process"][name]).build().run(th, SEEDS),
+    assert_same(scen["in_process"][name].worker_spec().build().run(th, SEEDS),
                 scen["expected"][name])
 
 
 def test_spec_accepts_strings_and_rejects_bad_factories(scen):
     spec = scen["specs"]["pm_numpy"]
-    by_name = BackendSpec("dsrl_drake.rollouts.parallel:build_point_mass_backend", spec.kwargs)
+    by_name = BackendSpec("dsrl_drake.scenarios.point_mass:build_point_mass_backend",
+                          spec.kwargs)
     assert by_name.resolve() is build_point_mass_backend
     assert_same(by_name.build().run(scen["thetas"]["pm_numpy"]),
                 scen["in_process"]["pm_numpy"].run(scen["thetas"]["pm_numpy"]))
@@ -169,8 +165,6 @@ def test_spec_accepts_strings_and_rejects_bad_factories(scen):
         BackendSpec("dsrl_drake.rollouts.parallel:nope").resolve()
     with pytest.raises(ValueError, match="n_params"):
         BackendSpec(spec.factory, spec.kwargs, n_params=spec.n_params + 1).build()
-    with pytest.raises(TypeError, match="no BackendSpec"):
-        spec_for(object())
 
 
 # ------------------------------------------------------------- process pool
@@ -198,6 +192,42 @@ def test_pool_results_do_not_depend_on_chunking(scen, pools, name):
     order = [5, 2, 0]
     assert_same(pool.run(scen["thetas"][name][order], SEEDS[order]),
                 scen["in_process"][name].run(scen["thetas"][name][order], SEEDS[order]))
+
+
+@pytest.mark.parametrize("name", ["pm_drake", "pm_numpy", "ref_drake", "ref_numpy"])
+def test_situations_pick_one_situation_per_rollout_and_travel_to_the_pool(scen, pools, name):
+    """``run(thetas, seeds, situations)``: rollout r runs in situation situations[r] only
+    (S = 1), the same numbers as that situation of the full run; a pool passes them on."""
+    backend, th, full = scen["in_process"][name], scen["thetas"][name], scen["expected"][name]
+    S = full.x.shape[1]
+    pick = np.arange(N_ROLLOUTS) % S
+    tb = backend.run(th, SEEDS, pick)
+    assert tb.x.shape == (N_ROLLOUTS, 1) + full.x.shape[2:]
+    assert tb.failed.tolist() == full.failed.tolist()
+    rows = np.arange(N_ROLLOUTS)
+    expected = full.x[rows, pick][:, None]
+    if name.endswith("drake"):  # one simulation per (rollout, situation): bit for bit
+        np.testing.assert_array_equal(tb.x, expected)
+    else:  # vectorized over other batch shapes: to round-off
+        np.testing.assert_allclose(tb.x, expected, rtol=0, atol=1e-12)
+    if name == "pm_drake":
+        np.testing.assert_array_equal(tb.stiffness, full.stiffness[rows, pick][:, None])
+        np.testing.assert_array_equal(tb.extras["actuation"],
+                                      full.extras["actuation"][rows, pick][:, None])
+    assert_same(pools(name, 2).run(th, SEEDS, pick), tb)
+    with pytest.raises(ValueError, match="situation"):
+        backend.run(th, SEEDS, np.full(N_ROLLOUTS, S))
+    with pytest.raises(ValueError, match="situation"):
+        backend.run(th, SEEDS, pick[:2])
+
+
+def test_drake_backends_record_why_a_rollout_failed(scen):
+    """The one failure policy (``rollouts.runner.run_each``): failed, NaN, reason kept."""
+    for name in ("pm_drake", "ref_drake"):
+        backend = scen["in_process"][name]
+        tb = backend.run(scen["thetas"][name], SEEDS)
+        assert backend.last_reasons == {4: "non-finite theta"}
+        assert np.all(np.isnan(tb.x[4])) and not np.any(np.isnan(tb.x[[0, 1, 2, 3, 5, 6]]))
 
 
 def test_pool_checks_inputs_before_starting(scen):

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import dsrl_drake.learning.pi2 as pi2mod
+import dsrl_drake.learning.pi2.control as pi2control
 from dsrl_drake.learning.exploration import DiagonalNoise, homogeneous_variances
 from dsrl_drake.learning.pi2 import (
     Pi2Config,
@@ -276,7 +276,7 @@ def test_chunking_over_time_gives_same_result(monkeypatch):
     for cfg in cfgs:
         out = []
         for chunk in (2**21, 40):
-            monkeypatch.setattr(pi2mod, "_CHUNK_ENTRIES", chunk)
+            monkeypatch.setattr(pi2control, "CHUNK_ENTRIES", chunk)
             lrn = Pi2Learner.from_policy(pol, DiagonalNoise(var), cfg)
             for _ in range(2):
                 thetas, _ = lrn.ask()
@@ -304,7 +304,8 @@ def reference_pi2(theta, eps, q, term, states, cm, act, R, h=10.0):
             ups[k, i] = u @ (r * u)
     num, den = np.zeros(P), np.zeros(P)
     for i in range(T):
-        S = np.array([term[k] + q[k, i:].sum() + 0.5 * ups[k, i:].sum() for k in range(N)])
+        # Table 1: the control cost of step i itself is not in S(tau_i)
+        S = np.array([term[k] + q[k, i:].sum() + 0.5 * ups[k, i + 1:].sum() for k in range(N)])
         lam = (S.max() - S.min()) / h
         Pk = np.exp(-(S - S.min()) / lam) if lam > 0 else np.ones(N)
         Pk /= Pk.sum()
@@ -368,6 +369,91 @@ def test_time_averaged_matches_reference_loops():
     lrn.tell({"costs": {"q": q}, "terminal": term, "states": states})
     expected = theta + reference_pi2(theta, eps, q, term, states, cm, act, R)
     np.testing.assert_allclose(lrn.theta, expected, rtol=1e-10, atol=1e-12)
+
+
+class FixedNoise:
+    """A sampler returning given noise rows in order (one row per sample call)."""
+
+    requires_convex_update = False
+
+    def __init__(self, rows):
+        self.rows = [np.asarray(r, dtype=float) for r in rows]
+        self.n_params = self.rows[0].size
+        self.calls = 0
+
+    def sample(self, rng, theta, n, scale=1.0):
+        out = np.stack([self.rows[(self.calls + i) % len(self.rows)] for i in range(n)])
+        self.calls += n
+        return out
+
+
+def _table1_by_hand(theta, eps, x, q, phi, R, control_from):
+    """Buchli Table 1 written out with scalar loops; G(x) = [1, x] (one output), activation
+    a(x) = [1, 1 + x^2]. ``control_from`` = 1 sums the control cost from j = i + 1 (Table 1),
+    0 from j = i (the pre-fix code)."""
+    N, T = len(q), len(q[0])
+    P = len(theta)
+
+    def M_eps(xv, e):  # M = R^-1 g g^T / (g^T R^-1 g) for the single row g = [1, x]
+        g = [1.0, xv]
+        den = sum(g[m] * g[m] / R[m] for m in range(P))
+        ge = sum(g[m] * e[m] for m in range(P))
+        return [g[p] / R[p] * ge / den for p in range(P)]
+
+    def ups(k, j):
+        me = M_eps(x[k][j], eps[k])
+        return sum((theta[p] + me[p]) * R[p] * (theta[p] + me[p]) for p in range(P))
+
+    num, den = [0.0] * P, [0.0] * P
+    for i in range(T):
+        S = []
+        for k in range(N):
+            s = phi[k]
+            for j in range(i, T):
+                s += q[k][j]
+            for j in range(i + control_from, T):
+                s += 0.5 * ups(k, j)
+            S.append(s)
+        lam = (max(S) - min(S)) / 10.0
+        w = [math.exp(-(S[k] - min(S)) / lam) for k in range(N)]
+        w = [v / sum(w) for v in w]
+        for p in range(P):
+            d_ip = sum(w[k] * M_eps(x[k][i], eps[k])[p] for k in range(N))
+            a_ip = sum(w[k] * [1.0, 1.0 + x[k][i] ** 2][p] for k in range(N))
+            num[p] += (T - i) * a_ip * d_ip
+            den[p] += (T - i) * a_ip
+    return np.array([num[p] / den[p] for p in range(P)])
+
+
+def test_time_averaged_update_is_table_1_by_hand():
+    """Buchli Table 1 with R > 0: S(tau_i) = phi + sum_{j>=i} q_j + 1/2 sum_{j>=i+1} Upsilon_j
+    (the control cost of step i itself excluded), computed by hand and by the learner."""
+    theta = [0.5, -0.25]
+    eps = [[0.25, -0.5], [-0.375, 0.125], [0.5, 0.75]]            # exact in binary
+    x = [[0.0, 1.0, -2.0], [0.5, -1.0, 1.5], [2.0, 0.25, -0.5]]   # (N, T) 1-D states
+    q = [[0.2, 0.1, 0.4], [0.3, 0.5, 0.1], [0.1, 0.2, 0.2]]
+    phi = [1.0, 0.4, 0.7]
+    R = [0.5, 2.0]
+
+    def cm(xs):
+        xs = np.asarray(xs, dtype=float)
+        return np.stack([np.ones(xs.shape[:-1]), xs[..., 0]], axis=-1)[..., None, :]
+
+    def act(xs):
+        xs = np.asarray(xs, dtype=float)
+        return np.stack([np.ones(xs.shape[:-1]), 1.0 + xs[..., 0] ** 2], axis=-1)
+
+    cfg = Pi2Config(n_rollouts=3, update="pi2", R=R, annealing="none", seed=0)
+    lrn = Pi2Learner(theta, FixedNoise(eps), cfg, control_matrix=cm, basis_activation=act)
+    _, got_eps = lrn.ask()
+    np.testing.assert_array_equal(got_eps, eps)
+    lrn.tell({"costs": {"q": np.array(q)}, "terminal": np.array(phi),
+              "states": np.array(x)[..., None]})
+    expected = _table1_by_hand(theta, eps, x, q, phi, R, control_from=1)
+    np.testing.assert_allclose(lrn.theta - np.array(theta), expected, rtol=1e-12, atol=1e-15)
+    # the pre-fix reading (control cost from j = i) is a different update: the test can fail
+    wrong = _table1_by_hand(theta, eps, x, q, phi, R, control_from=0)
+    assert np.max(np.abs(wrong - expected)) > 1e-4
 
 
 def test_time_averaged_inactive_parameter_does_not_move():
@@ -577,30 +663,47 @@ def test_config_from_dict_and_round_trip():
 
 
 def test_config_rejects_unknown_keys_by_name():
-    with pytest.raises(ValueError, match=r"unknown Pi2Config key\(s\) \['lamda', 'nrollouts'\]"):
+    with pytest.raises(ValueError, match=r"Pi2Config: unknown key\(s\) \['lamda', 'nrollouts'\]"):
         Pi2Config.from_dict({"nrollouts": 5, "lamda": 1.0, "seed": 1})
 
 
+@pytest.mark.parametrize("d, exc, msg", [
+    ({"h": -1}, ValueError, r"^config\.pi2\.h: must be > 0\.0, got -1\.0$"),
+    ({"n_rollouts": 2.5}, TypeError, r"^config\.pi2\.n_rollouts: must be an integer"),
+    ({"bounds": [[0.0, "a"], None]}, TypeError,
+     r"^config\.pi2\.bounds\[0\]\[1\]: must be a number"),
+    ({"R": [0.0, 1.0]}, ValueError, r"^config\.pi2\.R: a diagonal mixing zero"),
+    ({"include_nominal": True, "n_rollouts": 1}, ValueError,
+     r"^config\.pi2\.n_rollouts: must be >= 2 with include_nominal"),
+    ({"lamda": 1.0}, ValueError, r"^config\.pi2: unknown key\(s\) \['lamda'\]"),
+])
+def test_config_errors_carry_the_key_path(d, exc, msg):
+    with pytest.raises(exc, match=msg):
+        Pi2Config.from_dict(d, where="config.pi2")
+    with pytest.raises(exc, match=msg.replace(r"config\.pi2", "Pi2Config")):
+        Pi2Config.from_dict(d)
+
+
 @pytest.mark.parametrize("kw, exc, msg", [
-    ({"n_rollouts": "10"}, TypeError, "n_rollouts must be an integer"),
-    ({"n_rollouts": 10.0}, TypeError, "n_rollouts must be an integer"),
-    ({"n_rollouts": True}, TypeError, "n_rollouts must be an integer"),
-    ({"n_rollouts": 0}, ValueError, "n_rollouts must be >= 1"),
-    ({"update": "PI2"}, ValueError, "update must be one of"),
-    ({"update": 2}, TypeError, "update must be a string"),
+    ({"n_rollouts": "10"}, TypeError, "n_rollouts: must be an integer"),
+    ({"n_rollouts": 10.0}, TypeError, "n_rollouts: must be an integer"),
+    ({"n_rollouts": True}, TypeError, "n_rollouts: must be an integer"),
+    ({"n_rollouts": 0}, ValueError, "n_rollouts: must be >= 1"),
+    ({"update": "PI2"}, ValueError, "update: must be one of"),
+    ({"update": 2}, TypeError, "update: must be a string"),
     ({"temperature": "max"}, ValueError, "temperature"),
-    ({"h": 0}, ValueError, "h must be >"),
-    ({"h": "10"}, TypeError, "h must be a number"),
+    ({"h": 0}, ValueError, "h: must be >"),
+    ({"h": "10"}, TypeError, "h: must be a number"),
     ({"annealing": "exp"}, ValueError, "annealing"),
     ({"gamma": 1.5}, ValueError, "gamma"),
     ({"n_elite": -1}, ValueError, "n_elite"),
-    ({"include_nominal": 1}, TypeError, "include_nominal must be a bool"),
+    ({"include_nominal": 1}, TypeError, "include_nominal: must be a bool"),
     ({"include_nominal": True, "n_rollouts": 1}, ValueError, "include_nominal"),
     ({"bounds": (0.0,)}, TypeError, "bounds"),
     ({"bounds": ("a", 1.0)}, TypeError, "bounds"),
-    ({"R": -1.0}, ValueError, "R must be"),
+    ({"R": -1.0}, ValueError, "R: must be"),
     ({"R": [0.0, 1.0]}, ValueError, "mixing zero"),
-    ({"R": "big"}, TypeError, "R must be"),
+    ({"R": "big"}, TypeError, "R: must be"),
     ({"seed": 1.5}, TypeError, "seed"),
     ({"seed": -1}, ValueError, "seed"),
 ])

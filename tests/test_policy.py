@@ -165,6 +165,19 @@ def test_save_load_roundtrip(nshape_policy, tmp_path, rng):
     np.testing.assert_array_equal(r.theta, q.theta)
     with np.load(path, allow_pickle=False) as z:  # no object arrays inside
         assert all(z[k].dtype != object for k in z.files)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.npz"]  # no temporary left
+
+
+def test_load_names_a_truncated_or_foreign_file(nshape_policy, tmp_path):
+    path = nshape_policy.save(tmp_path / "p.npz")
+    path.write_bytes(path.read_bytes()[:100])  # truncated mid-archive
+    with pytest.raises(ValueError, match="p.npz"):
+        GmrPolicy.load(path)
+    np.savez(tmp_path / "other.npz", a=np.zeros(3))
+    with pytest.raises(ValueError, match=r"other\.npz: not a GmrPolicy archive"):
+        GmrPolicy.load(tmp_path / "other.npz")
+    with pytest.raises(FileNotFoundError, match="policy file not found"):
+        GmrPolicy.load(tmp_path / "missing.npz")
 
 
 def test_rollout_batched_equals_loop(nshape_policy, rng):

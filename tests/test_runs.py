@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dsrl_drake.core.config import ConfigError
-from dsrl_drake.runs.learning import build_problem, load_config, run_learning
+from dsrl_drake.runs import build_problem, load_config, run_learning
 
 
 def small_config(**over):
@@ -41,7 +41,7 @@ def test_config_errors_name_the_key():
         load_config(small_config(n_updates="ten"))
     bad = small_config()
     bad["pi2"] = {"n_rollout": 4}
-    with pytest.raises(ConfigError, match="unknown Pi2Config key"):
+    with pytest.raises(ConfigError, match=r"config\.pi2: unknown key\(s\) \['n_rollout'\]"):
         load_config(bad)
     bad = small_config()
     bad["exploration"] = {"type": "gaussian"}
@@ -79,7 +79,7 @@ def test_resume_gives_identical_theta(tmp_path):
     run_learning(resume=part)
     with np.load(full / "policy_final.npz") as a, np.load(part / "policy_final.npz") as b:
         np.testing.assert_array_equal(a["theta"], b["theta"])
-    from dsrl_drake.runs.learning import load_thetas
+    from dsrl_drake.runs import load_thetas
 
     ta, tb = load_thetas(full), load_thetas(part)
     assert ta.shape == (7, tb.shape[1])  # initial + 6 updates
@@ -117,7 +117,7 @@ def test_killed_process_resumes_identically(tmp_path):
     ref = run_learning(cfg, out=tmp_path / "ref")
     with np.load(ref / "policy_final.npz") as a, np.load(run / "policy_final.npz") as b:
         np.testing.assert_array_equal(a["theta"], b["theta"])
-    from dsrl_drake.runs.learning import load_thetas
+    from dsrl_drake.runs import load_thetas
 
     np.testing.assert_array_equal(load_thetas(ref), load_thetas(run))
 
@@ -158,8 +158,8 @@ def test_cli_learn_smoke(tmp_path):
                           str(tmp_path / "r")], capture_output=True, text=True, check=True)
     assert "run directory" in out.stdout
     assert Path(tmp_path / "r" / "summary.json").is_file()
-    bad = subprocess.run([sys.executable, "-m", "dsrl_drake.cli.main", "learn", str(tmp_path / "no")],
-                         capture_output=True, text=True)
+    bad = subprocess.run([sys.executable, "-m", "dsrl_drake.cli.main", "learn",
+                          str(tmp_path / "no")], capture_output=True, text=True)
     assert bad.returncode == 2 and "config file not found" in bad.stderr
 
 
@@ -172,3 +172,22 @@ def test_process_pool_run_equals_in_process(tmp_path):
         np.testing.assert_array_equal(x["theta"], y["theta"])
     hist = json.loads((b / "history.json").read_text())
     assert all(r["n_backend_failed"] == 0 for r in hist)
+
+
+def test_cli_learn_finds_a_shipped_config_by_name(tmp_path, monkeypatch, capsys):
+    """`dsrl learn fig2_nshape` (a bare name, no such file here) runs the shipped config."""
+    from dsrl_drake.cli.main import main
+    from dsrl_drake.resources import config_path
+
+    monkeypatch.chdir(tmp_path)  # no fig2_nshape file in the working directory
+    assert main(["learn", "fig2_nshape", "--out", "nshape"]) == 0
+    run = tmp_path / "nshape"
+    assert "run directory" in capsys.readouterr().out
+    cfg = load_config(run / "config.yaml")
+    assert cfg == load_config(config_path("fig2_nshape"))
+    assert cfg.name == "fig2_nshape" and cfg.n_updates == 50
+    assert len(json.loads((run / "history.json").read_text())) == 50
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["final_total"] < summary["initial_total"]
+    assert main(["learn", "no_such_config"]) == 2
+    assert "config file not found: no_such_config" in capsys.readouterr().err

@@ -10,7 +10,7 @@ import pytest
 from test_experiments import EXP, load
 
 from dsrl_drake.core.config import ConfigError, load_yaml
-from dsrl_drake.runs.learning import (
+from dsrl_drake.runs import (
     build_problem,
     digging_config,
     evaluate_on_beds,
@@ -44,7 +44,7 @@ def smoke_run_config(bed_paths, **over):
 def test_shipped_run_config_is_rey_sec6():
     cfg = load_config(EXP / "configs" / "fig16_17_digging.yaml")
     assert cfg.scenario.type == "digging" and cfg.n_updates == 10
-    assert cfg.pi2["n_rollouts"] == 8 and cfg.pi2["include_nominal"] is True
+    assert cfg.pi2.n_rollouts == 8 and cfg.pi2.include_nominal is True
     assert cfg.policy.n_components == 4 and cfg.policy.n_in == 2
     assert cfg.exploration.type == "homogeneous"
     assert set(cfg.exploration.block_scales) == {"omega", "stiffness"}

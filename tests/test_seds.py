@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from dsrl_drake.demos.demonstrations import load_lasa
-from dsrl_drake.policies import seds
 from dsrl_drake.policies.seds import (
     SedsResult,
     check_seds_conditions,
@@ -13,6 +12,7 @@ from dsrl_drake.policies.seds import (
     gmm_to_seds_A,
     sym_max_eigenvalues,
 )
+from dsrl_drake.policies.seds_parameterization import DecisionLayout, seds_objective
 
 K = 4
 MARGIN = 0.05
@@ -53,17 +53,17 @@ def _mse(velocity, demos):
 @pytest.mark.parametrize("d", [2, 3])
 def test_gradient_matches_finite_differences(objective, d):
     rng = np.random.default_rng(7)
-    lay = seds._Layout(3, d, objective == "likelihood")
+    lay = DecisionLayout(3, d, objective == "likelihood")
     X = rng.normal(size=(40, d))
     A_true = -np.eye(d) + 0.5 * rng.normal(size=(d, d))
     V = X @ A_true.T + 0.1 * rng.normal(size=(40, d))
     p = 0.4 * rng.normal(size=lay.size)
     args = (lay, X, V, 0.05, 1e-6, objective)
-    val, grad = seds._objective(p, *args)
-    assert np.isclose(val, seds._objective(p, *args, want_grad=False))
+    val, grad = seds_objective(p, *args)
+    assert np.isclose(val, seds_objective(p, *args, want_grad=False))
     h = 1e-6
-    num = np.array([(seds._objective(p + h * e, *args, want_grad=False)
-                     - seds._objective(p - h * e, *args, want_grad=False)) / (2 * h)
+    num = np.array([(seds_objective(p + h * e, *args, want_grad=False)
+                     - seds_objective(p - h * e, *args, want_grad=False)) / (2 * h)
                     for e in np.eye(lay.size)])
     np.testing.assert_allclose(grad, num, rtol=1e-5, atol=1e-7 * max(1.0, np.abs(num).max()))
 

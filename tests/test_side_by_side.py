@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dsrl_drake.core.config import ConfigError, load_yaml
-from dsrl_drake.learning.tasks import Task
+from dsrl_drake.learning.costs import Task
 from dsrl_drake.plants.comparison import (
     DmpFamily,
     GmrFamily,
@@ -268,20 +268,22 @@ def test_iiwa_push_hold_and_closed_loop(iiwa_spec):
     be = DrakeIiwaTaskBackend(fam, iiwa_spec)
     th = fam.theta0[None]
     free = be.run(th)
-    push = be.run(th, perturbation=Perturbation("p", push=Push((0.0, -12.0), 0.3, 0.3)))
+    push = be.run(th, situations=Perturbation("p", push=Push((0.0, -12.0), 0.3, 0.3)))
     dev = np.linalg.norm(push.x[0, 0] - free.x[0, 0], axis=-1)
     assert dev[:31].max() < 1e-9 and dev.max() > 0.01          # nothing before the onset
     np.testing.assert_allclose(push.extras["x_ref"], free.extras["x_ref"])   # open loop
-    hold = be.run(th, perturbation=Perturbation("h", hold=Hold(0.3, 0.3)))
+    hold = be.run(th, situations=Perturbation("h", hold=Hold(0.3, 0.3)))
     np.testing.assert_allclose(hold.velocities[0, 0, 31:61], 0.0, atol=1e-12)
     np.testing.assert_allclose(hold.x[0, 0, 31:61], np.broadcast_to(hold.x[0, 0, 30], (30, 2)),
                                atol=1e-12)
     closed = DrakeIiwaTaskBackend(fam.with_anchor(1.0), iiwa_spec).run(
-        th, perturbation=Perturbation("h", hold=Hold(0.3, 0.3)))
+        th, situations=Perturbation("h", hold=Hold(0.3, 0.3)))
     # re-anchored: the reference waits with the held flange instead of running on
     np.testing.assert_allclose(closed.extras["x_ref"][0, 0, 31:61], closed.x[0, 0, 31:61],
                                atol=1e-12)
     assert np.linalg.norm(hold.extras["x_ref"][0, 0, 60] - hold.x[0, 0, 60]) > 0.03
+    with pytest.raises(TypeError, match="Perturbation"):  # one situation per batch
+        be.run(th, situations=np.array([0]))
 
 
 # ----------------------------------------------------------------- experiment
@@ -339,7 +341,7 @@ def test_bad_configs(mutate, match):
 
 def test_reference_source_system_ports_outputs_and_theta():
     """ReferenceSource (LeafSystem): ports, outputs == the numpy family, theta via Context."""
-    from dsrl_drake.scenarios.side_by_side import ReferenceSource
+    from dsrl_drake.systems.reference_source import ReferenceSource
 
     goal = np.array([0.6, 0.3])
     fam = GmrFamily(linear_ds(k=1.5, s0=300.0), goal, 0.01)

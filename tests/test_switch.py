@@ -10,14 +10,9 @@ import pytest
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
-from dsrl_drake.learning.tasks import Task, TrajectoryBatch
+from dsrl_drake.learning.costs import SwitchFlippedCost, Task, TrajectoryBatch
+from dsrl_drake.plants.fixtures import detent_energy, detent_torque, regularized_coulomb
 from dsrl_drake.scenarios.models import models_dir
-from dsrl_drake.scenarios.switch_door import (
-    SwitchFlippedCost,
-    detent_energy,
-    detent_torque,
-    regularized_coulomb,
-)
 
 EXP = Path(__file__).resolve().parents[1] / "experiments"
 
@@ -142,12 +137,7 @@ def test_experiment_smoke(exp, tmp_path):
 
 def test_detent_and_hinge_friction_systems():
     """DetentTorque / HingeFriction (LeafSystems): ports, torque at v_index only."""
-    from dsrl_drake.scenarios.switch_door import (
-        DetentTorque,
-        HingeFriction,
-        detent_torque,
-        regularized_coulomb,
-    )
+    from dsrl_drake.systems.fixtures import DetentTorque, HingeFriction
 
     for system, x, expected in (
             (DetentTorque(5, 3, 0.3, 0.06), [0.1, 0.0], detent_torque(0.1, 0.3, 0.06)),

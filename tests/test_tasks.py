@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from dsrl_drake.learning.tasks import (
+from dsrl_drake.learning.costs import (
     AccelerationCost,
     BoxObstacle,
     GoalCost,
@@ -95,7 +95,7 @@ def test_config_errors_are_clear():
 
 
 def test_min_path_length_around_a_wall():
-    from dsrl_drake.learning.tasks import min_path_length
+    from dsrl_drake.learning.costs import min_path_length
 
     # free space: straight line
     assert min_path_length([0, 0], [3, 4], []) == pytest.approx(5.0)
@@ -104,3 +104,44 @@ def test_min_path_length_around_a_wall():
     d = min_path_length([0, 0], [2, 0], [wall])
     expected = np.hypot(0.9, 1.0) + 0.2 + np.hypot(0.9, 1.0)
     assert d == pytest.approx(expected, rel=1e-9)
+
+
+def test_unknown_term_type_is_a_clear_error_without_pydrake():
+    """make_term needs no plugin import: with pydrake blocked, an unknown type is a
+    ValueError naming the known types (every term of the package is registered)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "sys.modules['pydrake'] = None\n"
+        "from dsrl_drake.learning.costs import make_term\n"
+        "try:\n"
+        "    make_term({'type': 'no_such_term'})\n"
+        "except ValueError as exc:\n"
+        "    print(exc)\n"
+        "print(sorted(m for m in sys.modules if m.startswith('pydrake') and sys.modules[m]))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120).stdout.splitlines()
+    assert out[0].startswith("unknown cost term type 'no_such_term' (known: ")
+    known = out[0][out[0].index("(known: ") + 8:-1].split(", ")
+    assert known == sorted(known)
+    for t in ("goal", "via_points", "via_point_sets", "acceleration", "path_length",
+              "stiffness", "dmp_gain", "timed_via", "ee_acceleration", "switch_flipped",
+              "door_opening", "payload", "interaction_force"):
+        assert t in known
+    assert out[1] == "[]"
+
+
+def test_costs_package_exports_every_module_name():
+    import importlib
+
+    import dsrl_drake.learning.costs as costs
+
+    for name in ("base", "generic", "geometry", "dmp", "fixtures", "digging"):
+        mod = importlib.import_module(f"dsrl_drake.learning.costs.{name}")
+        missing = set(mod.__all__) - set(costs.__all__)
+        assert not missing, (name, missing)
+        for n in mod.__all__:
+            assert getattr(costs, n) is getattr(mod, n)

@@ -10,18 +10,21 @@ import urllib.request
 
 import numpy as np
 import pytest
+from support.chromium import image_difference
 
+from dsrl_drake import viz
 from dsrl_drake.cli import viz_commands as cli_viz
-from dsrl_drake.runs.learning import run_learning
+from dsrl_drake.runs import run_learning
 from dsrl_drake.runs.replay import (
     THETAS_FILE,
     available_thetas,
     read_thetas,
     register_replayer,
     replay_run,
+    replayer_for,
+    replayers,
     theta_of_update,
 )
-from dsrl_drake.viz import meshcat_viz as viz
 
 # Screenshot comparison (800 x 600 viewport; a pixel "changed" if some channel differs by
 # more than 32/255). Measured here (Chromium 156, swiftshader WebGL): iiwa scene vs empty
@@ -42,7 +45,7 @@ def _no_proxy_get(url: str, timeout: float = 10.0):
 def _empty_page(path, view):
     mc = viz.start_meshcat(0)
     view(mc)
-    return viz.write_text_atomic(path, mc.StaticHtml())
+    return viz.write_html(path, mc.StaticHtml())
 
 
 # --------------------------------------------------------------- (1) chromium
@@ -65,8 +68,8 @@ def test_recorded_scene_renders_in_headless_chromium(tmp_path, browser):
     blank2 = browser.render(empty)
     assert shot.errors == [] and blank.errors == [], (shot.errors, blank.errors)
     assert shot.image.shape == (600, 800, 3)
-    noise = viz.image_difference(blank.image, blank2.image)
-    diff = viz.image_difference(shot.image, blank.image)
+    noise = image_difference(blank.image, blank2.image)
+    diff = image_difference(shot.image, blank.image)
     print(f"scene vs empty: {diff}; empty vs empty: {noise}; load {shot.load_time:.2f} s")
     assert noise.changed_fraction <= MAX_NOISE
     assert diff.changed_fraction >= MIN_CHANGED_3D, diff
@@ -130,6 +133,28 @@ def test_dig_command_serves_the_hold_scene(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "Meshcat (localhost only): http://localhost:" in text
     assert viz.static_html_summary(page.read_text())["has_animation"]
+
+
+def test_viz_package_exports_the_public_names_of_its_modules():
+    import importlib
+    import subprocess
+    import sys
+
+    names = set()
+    for m in ("server", "drawing", "recording", "iiwa_scene", "plots", "stiffness_plots"):
+        mod = importlib.import_module(f"dsrl_drake.viz.{m}")
+        names |= set(mod.__all__)
+        for n in mod.__all__:
+            assert getattr(viz, n) is getattr(mod, n), (m, n)
+    assert sorted(names) == viz.__all__
+    with pytest.raises(AttributeError, match="no_such_name"):
+        viz.no_such_name  # noqa: B018
+    # the exports are imported on first use: figures do not import pydrake
+    code = ("import sys, dsrl_drake.viz.plots, dsrl_drake.viz.stiffness_plots; "
+            "print(sorted(m for m in ('pydrake', 'dsrl_drake.viz.server') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
 
 
 # ---------------------------------------------------------------- (3) replays
@@ -221,6 +246,32 @@ def test_replay_cli_and_errors(point_mass_run, tmp_path, capsys):
         register_replayer("point_mass", lambda req: req.out)
 
 
+def test_replayers_are_found_through_the_scenario_registry(monkeypatch):
+    import dsrl_drake.runs.replay as replay
+    from dsrl_drake.runs import get_scenario
+    from dsrl_drake.runs.replayers import replay_digging, replay_point_mass, replay_reference
+
+    monkeypatch.setattr(replay, "_REPLAYERS", {})  # only the registry's records
+    assert get_scenario("digging").replayer == "dsrl_drake.runs.replayers:replay_digging"
+    assert replayer_for("point_mass") is replay_point_mass
+    shipped = {k: v for k, v in replayers().items() if k in ("reference", "point_mass",
+                                                              "digging")}
+    assert shipped == {"reference": replay_reference, "point_mass": replay_point_mass,
+                       "digging": replay_digging}
+    with pytest.raises(ValueError, match="no replayer for scenario type 'toy'"):
+        replayer_for("toy")
+    register_replayer("toy", "dsrl_drake.runs.replayers:replay_reference")  # by name
+    assert replayer_for("toy") is replay_reference
+    with pytest.raises(ValueError, match="already registered"):
+        register_replayer("toy", replay_point_mass)
+    register_replayer("toy", replay_point_mass, replace=True)
+    assert replayer_for("toy") is replay_point_mass
+    with pytest.raises(ValueError, match="'package.module:attr'"):
+        register_replayer("toy2", "no_colon")
+    with pytest.raises(TypeError, match="callable"):
+        register_replayer("toy2", 3)
+
+
 def test_reference_run_replay_draws_a_moving_reference(tmp_path):
     cfg = {
         "name": "tiny_reference", "seed": 2, "n_updates": 1,
@@ -245,6 +296,6 @@ def test_point_mass_replay_renders_in_headless_chromium(point_mass_run, tmp_path
     blank = browser.render(_empty_page(tmp_path / "empty2d.html",
                                        lambda mc: viz.set_plane_view(mc, (-1, 1, -1, 1))))
     assert shot.errors == [], shot.errors
-    diff = viz.image_difference(shot.image, blank.image)
+    diff = image_difference(shot.image, blank.image)
     print(f"point-mass replay vs empty 2-D page: {diff}")
     assert diff.changed_fraction >= MIN_CHANGED_2D, diff

@@ -75,14 +75,15 @@ def _progress_bar(desc: str):
 
 
 def cmd_learn(args) -> int:
-    from dsrl_drake.runs.learning import run_learning
+    from dsrl_drake.runs import run_learning
 
     progress = _progress_bar("updates")
     if args.resume:
         run_dir = run_learning(resume=args.resume, progress=progress)
     else:
         if not args.config:
-            raise SystemExit("dsrl learn: give CONFIG.yaml or --resume RUN_DIR")
+            raise SystemExit("dsrl learn: give CONFIG.yaml (or a shipped config's name, e.g. "
+                             "fig2_nshape) or --resume RUN_DIR")
         run_dir = run_learning(config=args.config, out=args.out, progress=progress)
     print(f"run directory: {run_dir}")
     return 0
@@ -154,7 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_plot)
 
     learn = sub.add_parser("learn", help="run a PI² learning job from a YAML config")
-    learn.add_argument("config", nargs="?", help="CONFIG.yaml")
+    learn.add_argument("config", nargs="?",
+                       help="CONFIG.yaml, or the name of a shipped config (e.g. fig2_nshape; "
+                            "see experiments/configs)")
     learn.add_argument("--out", default=None, help="run directory (default: from the config)")
     learn.add_argument("--resume", default=None, metavar="RUN_DIR", help="resume a run")
     learn.set_defaults(func=cmd_learn)

@@ -1,4 +1,4 @@
-"""The ``dsrl replay`` and ``dsrl dig`` subcommands (Meshcat); registered by :mod:`dsrl_drake.cli.main`.
+"""The ``dsrl replay`` and ``dsrl dig`` subcommands (Meshcat), registered by ``cli.main``.
 
 ``dsrl replay RUN_DIR [--update U] [--bed B] [--out FILE] [--recompute] [--situation S]``
     writes a self-contained HTML animation of the nominal rollout of update U
@@ -14,10 +14,10 @@
     :mod:`dsrl_drake.scenarios.digging` for T seconds (default the whole 15 s
     episode); ``--config SCENE.yaml`` takes another scene. Otherwise (``hold``) the
     iiwa + shovel + gravel box + a few pebbles, the arm held at its nominal posture
-    (:func:`dsrl_drake.viz.meshcat_viz.build_iiwa_scene`). ``--html FILE`` also writes the
+    (:func:`dsrl_drake.viz.build_iiwa_scene`). ``--html FILE`` also writes the
     recording as a static page.
 
-Wire-up (in ``cli.build_parser``): ``from . import cli_viz; cli_viz.register(sub)``.
+Wire-up (in ``cli.main.build_parser``): ``viz_commands.register(sub)``.
 """
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ def _build_digging(meshcat: Any, config: str | None = None, bed: int = 0):
 
 def cmd_dig(args: argparse.Namespace) -> int:
     """``dsrl dig``: simulate the digging scene, live in Meshcat with ``--meshcat``."""
-    from dsrl_drake.viz import meshcat_viz as viz
+    from dsrl_drake import viz
 
     if args.duration is not None and args.duration <= 0:
         raise ValueError(f"--duration must be positive, got {args.duration}")

@@ -3,23 +3,106 @@
 Every config section is a dataclass; :func:`from_dict` builds it from a plain
 dict and raises a ``ValueError`` naming the offending key path
 (``"pi2.n_rollouts: expected int, got str 'ten'"``).
+
+Two extensions of plain dataclass fields:
+
+- a nested dataclass with its own ``from_dict(data, where=...)`` classmethod is built
+  by it (so it can validate itself, e.g. ``Pi2Config``, keeping the key path);
+- ``Annotated[Any, TaggedUnion(...)]`` is a tagged union: the mapping's tag key (e.g.
+  ``type``) selects the dataclass that reads it (the scenario of a run config).
+
+:func:`load_yaml` reads ``1e-3`` and ``1e9`` as numbers (PyYAML's YAML 1.1 resolver
+wants a dot: ``1.0e-3``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
+import re
 import types
 import typing
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar, Union, get_args, get_origin
+from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
 
 import yaml
+
+from dsrl_drake.core.io import write_text
+
+__all__ = ["ConfigError", "TaggedUnion", "YamlLoader", "dump_yaml", "from_dict", "load_yaml",
+           "parse_yaml", "to_dict"]
 
 T = TypeVar("T")
 
 
 class ConfigError(ValueError):
     """A config key is unknown, missing or of the wrong type."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TaggedUnion:
+    """Marker of a tagged-union field: ``Annotated[Any, TaggedUnion("type", lookup)]``.
+
+    Parameters
+    ----------
+    tag : str
+        The key naming the variant (``scenario.type``).
+    lookup : callable(str) -> type
+        The dataclass of a tag value; raises ``KeyError`` / ``ValueError`` for an
+        unknown one (the message is passed on, prefixed by the key path).
+    default : str, optional
+        The variant when the mapping has no tag key.
+    """
+
+    tag: str
+    lookup: Callable[[str], type]
+    default: str | None = None
+
+    def coerce(self, value: Any, where: str) -> Any:
+        """The variant dataclass built from ``value`` (already one: returned as is)."""
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            return value
+        if value is None:
+            value = {}
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {type(value).__name__} "
+                              f"{value!r}")
+        name = value.get(self.tag, self.default)
+        if name is None:
+            raise ConfigError(f"{where}: missing required key {self.tag!r}")
+        try:
+            cls = self.lookup(name)
+        except (KeyError, ValueError, ImportError) as exc:
+            msg = exc.args[0] if exc.args else str(exc)
+            raise ConfigError(f"{where}.{self.tag}: {msg}") from None
+        allowed = {f.name for f in dataclasses.fields(cls) if f.init}
+        unknown = sorted(set(value) - allowed)
+        if unknown:
+            raise ConfigError(f"{where}.{unknown[0]}: not a key of {self.tag} {name!r} "
+                              f"(unknown: {unknown}; allowed: {sorted(allowed)})")
+        return _build(cls, value, where)
+
+
+def _build(cls, value: Any, where: str):
+    """A nested dataclass: through its own ``from_dict(data, where=...)`` if it has one."""
+    hook = getattr(cls, "from_dict", None)
+    if callable(hook) and "where" in _parameters(hook):
+        try:
+            return hook({} if value is None else value, where=where)
+        except ConfigError:
+            raise
+        except (TypeError, ValueError) as exc:
+            msg = str(exc)
+            raise ConfigError(msg if msg.startswith(where) else f"{where}: {msg}") from None
+    return from_dict(cls, value, where)
+
+
+def _parameters(fn) -> tuple[str, ...]:
+    try:
+        return tuple(inspect.signature(fn).parameters)
+    except (TypeError, ValueError):  # pragma: no cover - builtins
+        return ()
 
 
 def _type_name(tp) -> str:
@@ -31,6 +114,12 @@ def _coerce(value: Any, tp, where: str):
     origin = get_origin(tp)
     if tp is Any:
         return value
+    if origin is Annotated:
+        inner, *meta = get_args(tp)
+        for m in meta:
+            if isinstance(m, TaggedUnion):
+                return m.coerce(value, where)
+        return _coerce(value, inner, where)
     if origin in (Union, types.UnionType):
         args = get_args(tp)
         if value is None and type(None) in args:
@@ -67,7 +156,9 @@ def _coerce(value: Any, tp, where: str):
             raise ConfigError(f"{where}: expected a mapping, got {type(value).__name__}")
         return dict(value)
     if dataclasses.is_dataclass(tp):
-        return from_dict(tp, value, where)
+        if isinstance(value, tp):
+            return value
+        return _build(tp, value, where)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {type(value).__name__} "
@@ -97,7 +188,7 @@ def from_dict(cls: type[T], data: Any, where: str = "config") -> T:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__} {data!r}")
-    hints = typing.get_type_hints(cls)
+    hints = typing.get_type_hints(cls, include_extras=True)
     flds = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(flds))
     if unknown:
@@ -117,9 +208,14 @@ def from_dict(cls: type[T], data: Any, where: str = "config") -> T:
 
 
 def to_dict(obj) -> Any:
-    """Dataclass (nested) -> plain dict/list values suitable for YAML/JSON."""
+    """Dataclass (nested) -> plain dict/list values suitable for YAML/JSON.
+
+    Only ``init`` fields are written (derived ``init=False`` fields are not config
+    keys), so :func:`from_dict` reads the result back.
+    """
     if dataclasses.is_dataclass(obj):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                if f.init}
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     if isinstance(obj, dict):
@@ -129,25 +225,41 @@ def to_dict(obj) -> Any:
     return obj
 
 
+class YamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader that also reads ``1e-3``, ``1e9``, ``-2E+5`` as floats.
+
+    YAML 1.1 (PyYAML) requires a dot in a float (``1.0e-3``); YAML 1.2 and every
+    reader of a config expect the plain exponent form to be a number too.
+    """
+
+
+YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+
+
+def parse_yaml(text: str, where: str = "<string>") -> Any:
+    """YAML text -> plain data (safe, with :class:`YamlLoader`'s exponent floats)."""
+    try:
+        return yaml.load(text, Loader=YamlLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{where}: invalid YAML: {exc}") from None
+
+
 def load_yaml(path: str | Path) -> dict:
     """Read a YAML mapping (safe loader), with clear errors for missing/invalid files."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"config file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML: {exc}") from None
+    data = parse_yaml(path.read_text(), str(path))
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: the config must be a mapping at top level")
     return data
 
 
 def dump_yaml(data: dict, path: str | Path) -> Path:
-    """Write ``data`` as YAML atomically."""
+    """Write ``data`` as YAML atomically (through :func:`dsrl_drake.core.io.write_text`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(yaml.safe_dump(to_dict(data), sort_keys=False))
-    tmp.replace(path)
-    return path
+    return write_text(path, yaml.safe_dump(to_dict(data), sort_keys=False))

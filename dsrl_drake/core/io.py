@@ -29,6 +29,16 @@ __all__ = ["atomic_open", "jsonable", "load_npz", "write_bytes", "write_csv", "w
            "write_npz", "write_text", "write_with"]
 
 
+def _umask_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+#: the mode a plain ``open(path, "w")`` would give (0o666 less the umask)
+_FILE_MODE = _umask_mode()
+
+
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs: Any) -> Iterator[IO]:
     """Open a unique temporary file beside ``path``; on success it replaces ``path``.
@@ -50,6 +60,7 @@ def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs: Any) -> Iter
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, _FILE_MODE)  # mkstemp makes 0600; artifacts get the usual mode
         with os.fdopen(fd, mode, **kwargs) as fh:
             yield fh
             fh.flush()
@@ -152,6 +163,7 @@ def write_with(path: str | os.PathLike, writer: Callable[[Path], Any]) -> Path:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp" + path.suffix,
                                dir=path.parent)
+    os.fchmod(fd, _FILE_MODE)
     os.close(fd)
     try:
         writer(Path(tmp))

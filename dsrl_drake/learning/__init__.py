@@ -1,1 +1,55 @@
-"""learning layer."""
+"""The learning layer (numpy): PI² / PI^BB, exploration noise, task costs, DMP learning.
+
+- :mod:`dsrl_drake.learning.pi2`: :class:`Pi2Config`, :class:`Pi2Learner` (Rey Alg. 1,
+  Buchli Table 1), the weights, the projection M and the control matrices;
+- :mod:`dsrl_drake.learning.exploration`: the noise samplers (Rey Sec. 4);
+- :mod:`dsrl_drake.learning.costs`: :class:`Task`, :class:`TrajectoryBatch`, every cost
+  term and the term registry;
+- :mod:`dsrl_drake.learning.dmp`: what PI² needs for the DMP family (Buchli Sec. 4).
+"""
+
+from dsrl_drake.learning.costs import (
+    CostResult,
+    CostTerm,
+    Task,
+    TrajectoryBatch,
+    make_term,
+    register_term,
+)
+from dsrl_drake.learning.dmp import DmpControl, DmpProblem, dmp_pi2_config
+from dsrl_drake.learning.exploration import (
+    DiagonalNoise,
+    NoiseSampler,
+    StableNoise,
+    homogeneous_variances,
+)
+from dsrl_drake.learning.pi2 import (
+    GmrControlModel,
+    Pi2Config,
+    Pi2Learner,
+    RolloutResult,
+    StructuredControl,
+    policy_basis_activation,
+)
+
+__all__ = [
+    "CostResult",
+    "CostTerm",
+    "DiagonalNoise",
+    "DmpControl",
+    "DmpProblem",
+    "GmrControlModel",
+    "NoiseSampler",
+    "Pi2Config",
+    "Pi2Learner",
+    "RolloutResult",
+    "StableNoise",
+    "StructuredControl",
+    "Task",
+    "TrajectoryBatch",
+    "dmp_pi2_config",
+    "homogeneous_variances",
+    "make_term",
+    "policy_basis_activation",
+    "register_term",
+]

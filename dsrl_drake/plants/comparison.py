@@ -30,10 +30,11 @@ world-frame force on the end effector during ``[onset, onset + duration)``), a *
 when ``onset <= i dt < onset + duration`` (on the step-start time, as the discrete
 plants sample their inputs).
 
-:func:`simulate_point_mass` is the batched point-mass plant of
-:mod:`dsrl_drake.plants.point_mass` (Rey Eq. (29)-(33), same step and impedance law, critical
-damping ``2 sqrt(s m)``; Buchli Eq. (20) with ``xi = 2 sqrt(m)`` is the same law), with
-the perturbations. :func:`task_for` moves a task's goal term to the shifted goal, and
+:func:`simulate_point_mass` runs the one point-mass time loop of
+:mod:`dsrl_drake.plants.point_mass` (:func:`~dsrl_drake.plants.point_mass.run_impedance_loop`:
+Rey Eq. (29)-(33), the step and impedance law of ``simulate_impedance``, critical damping
+``2 sqrt(s m)``; Buchli Eq. (20) with ``xi = 2 sqrt(m)`` is the same law), with the
+perturbations. :func:`task_for` moves a task's goal term to the shifted goal, and
 :func:`summarize` makes the mean +- std table.
 
 Pure numpy; never imports Drake.
@@ -48,8 +49,8 @@ from typing import Any
 import numpy as np
 
 from dsrl_drake.core.checks import as_float_array, check_int, check_positive
-from dsrl_drake.learning.tasks import GoalCost, Task, TrajectoryBatch
-from dsrl_drake.plants.point_mass import _impedance_force, _point_mass_step
+from dsrl_drake.learning.costs import GoalCost, Task, TrajectoryBatch
+from dsrl_drake.plants.point_mass import run_impedance_loop
 from dsrl_drake.policies.dmp import Dmp
 
 __all__ = [
@@ -359,7 +360,7 @@ class GmrFamily:
 
     def prepare(self, thetas, goal_offsets=None) -> dict[str, Any]:
         th = as_float_array("thetas", thetas, ndim=2, shape=(self.n_params,))
-        A, b = self.policy._thetas_to_Ab(th)
+        A, b = self.policy.kernel_parameters(th)
         return {"A": A, "b": b, "offsets": goal_offsets}
 
     def initial_state(self, x0) -> np.ndarray:
@@ -375,7 +376,7 @@ class GmrFamily:
         if off is not None:
             g = g + off[min(i, off.shape[0] - 1)]
         u = z - g
-        y = self.policy._evaluate(u, prepared["A"], prepared["b"])
+        y = self.policy.evaluate(u, prepared["A"], prepared["b"])
         return z, y[..., self._vel], y[..., self._stiff], u
 
     def learner_states(self, x_ref, goal_offsets=None) -> np.ndarray:
@@ -412,16 +413,31 @@ class PlantSpec:
             raise ValueError(f"need 0 <= s_min <= s_max, got {self.s_min}, {self.s_max}")
 
 
+class _FamilyReference:
+    """A reference family with its state, as the :class:`ReferenceSource` of
+    :func:`dsrl_drake.plants.point_mass.run_impedance_loop`."""
+
+    def __init__(self, family, state, prepared) -> None:
+        self.family, self.state, self.prepared = family, state, prepared
+
+    def outputs(self, i: int, x: np.ndarray) -> tuple:
+        return self.family.outputs(i, self.state, x, self.prepared)
+
+    def advance(self, i: int, out: tuple) -> None:
+        self.state = self.family.next_state(i, self.state, out)
+
+
 def simulate_point_mass(family, thetas, x0, plant: PlantSpec,
                         perturbation: Perturbation | None = None) -> TrajectoryBatch:
     """Reference family + impedance law + point mass for ``thetas (N, P)`` at once.
 
     Step i (``i = 0..n-1``): the family gives ``(x_ref, v_ref, s)`` from its state and
     the measured ``x_i``; ``u = S (x_ref - x_i) + D (v_ref - v_i)``, ``S = clip(s)``,
-    ``D = 2 sqrt(S m)``; the plant steps with ``u`` + push force (semi-implicit Euler,
-    :func:`dsrl_drake.plants.point_mass.point_mass_step`), or stays put with zero velocity when
-    held; then the family advances. Without perturbation and with a GMR family at
-    ``anchor = 0`` this is :func:`dsrl_drake.plants.point_mass.simulate_impedance`.
+    ``D = 2 sqrt(S m)``; the plant steps with ``u`` + push force (semi-implicit Euler), or
+    stays put with zero velocity when held; then the family advances. This is
+    :func:`dsrl_drake.plants.point_mass.run_impedance_loop` with the family as its
+    reference, so without perturbation and with a GMR family at ``anchor = 0`` it is
+    :func:`dsrl_drake.plants.point_mass.simulate_impedance`.
 
     Returns
     -------
@@ -447,31 +463,13 @@ def simulate_point_mass(family, thetas, x0, plant: PlantSpec,
     masks = pert.masks(dt, n)
     push = pert.push_forces(d, dt, n)
     x = np.broadcast_to(x0, (N, d)).copy()
-    v = np.zeros((N, d))
-    state = family.initial_state(x)
-    xs = np.empty((N, n + 1, d))
-    vs = np.empty_like(xs)
-    refs = np.empty_like(xs)
-    ss = np.empty((N, n, 1))
-    ls = None
-    xs[:, 0], vs[:, 0] = x, v
-    m, c = plant.mass, plant.damping
-    with np.errstate(over="ignore", invalid="ignore"):
-        for i in range(n):
-            out = family.outputs(i, state, x, prepared)
-            z, v_ref, s, learner_state = out
-            if ls is None:
-                ls = np.empty((N, n, learner_state.shape[-1]))
-            u, s_app = _impedance_force(z, v_ref, x, v, s, m, plant.s_min, plant.s_max)
-            refs[:, i], ss[:, i], ls[:, i] = z, s_app, learner_state
-            if masks["hold"][i]:
-                v = np.zeros_like(v)
-            else:
-                x, v = _point_mass_step(x, v, u, push[i], m, c, dt)
-            state = family.next_state(i, state, out)
-            xs[:, i + 1], vs[:, i + 1] = x, v
-    last = family.outputs(n, state, x, prepared)[0]
-    refs[:, n] = last
+    ref = _FamilyReference(family, family.initial_state(x), prepared)
+    loop = run_impedance_loop(ref, x, np.zeros((N, d)), n, dt=dt, mass=plant.mass,
+                              damping=plant.damping, s_min=plant.s_min, s_max=plant.s_max,
+                              external_force=lambda i, x: push[i], held=masks["hold"])
+    xs, vs, ss, ls = loop.x, loop.v, loop.stiffness, loop.learner_states
+    last = family.outputs(n, ref.state, xs[:, n], prepared)[0]
+    refs = np.concatenate([loop.x_ref, last[:, None]], axis=1)
     failed = ~(np.all(np.isfinite(xs), axis=(1, 2)) & np.all(np.isfinite(vs), axis=(1, 2)))
     goal = family.goal + offsets
     return TrajectoryBatch(x=xs[:, None], dt=dt, policy_states=ls[:, None],
@@ -481,7 +479,8 @@ def simulate_point_mass(family, thetas, x0, plant: PlantSpec,
 
 class PointMassBackend:
     """:func:`simulate_point_mass` as a rollout backend (``run(thetas, seeds=None,
-    perturbation=None)``, deterministic: ``seeds`` are ignored)."""
+    situations=None)``, ``situations`` the batch's :class:`Perturbation`; deterministic:
+    ``seeds`` are ignored)."""
 
     def __init__(self, family, x0, plant: PlantSpec) -> None:
         self.family = family
@@ -491,12 +490,12 @@ class PointMassBackend:
         self.dt = plant.dt
         self.n_steps = plant.n_steps
 
-    def run(self, thetas, seeds=None, perturbation: Perturbation | None = None
+    def run(self, thetas, seeds=None, situations: Perturbation | None = None
             ) -> TrajectoryBatch:
         th = as_float_array("thetas", thetas, ndim=2, shape=(self.n_params,), finite=False)
         bad = ~np.all(np.isfinite(th), axis=1)
         tb = simulate_point_mass(self.family, np.where(bad[:, None], 0.0, th), self.x0,
-                                 self.plant, perturbation)
+                                 self.plant, situations)
         tb.failed = tb.failed | bad
         for a in (tb.x, tb.velocities, tb.stiffness, tb.extras["x_ref"]):
             a[tb.failed] = np.nan

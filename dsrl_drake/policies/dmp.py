@@ -22,27 +22,15 @@ uses the same :meth:`Dmp.step`, so both agree to round-off). With ``tau = 1/dura
     q_i+1 = q_i + dt tau v_i+1                                        (semi-implicit)
     outputs at step i: q_d = q_i, qd_d = tau v_i, K_P = g_K(s_i)^T theta_K (Eq. (21)-(22))
 
-Learning (Buchli Table 1) uses the existing engine :class:`dsrl_drake.learning.pi2.Pi2Learner`
-with ``update="pi2"``; this module adds only what is DMP-specific:
-
-- the "state" handed to the learner is the phase ``s_t`` (``(..., 1)``); the control
-  matrix :class:`DmpControl` is block-diagonal, one row per DOF and function
-  approximator, holding the basis vector ``g_t`` of Eq. (16) (trajectory) or Eq. (22)
-  (gains), so the engine's ``M_{t,k} = R^-1 g g^T / (g^T R^-1 g)`` is Table 1's,
-  applied to every function approximator independently (Buchli Sec. 4);
-- :meth:`Dmp.basis_activation` gives the Gaussian activation ``w_{j,t_i}`` (Eq. (17))
-  of every parameter, which with the engine's ``(N - i)`` weights is Table 1's
-  time-averaging;
-- :meth:`Dmp.param_bounds` bounds the gain weights to ``[k_min, k_max]``; as the gain
-  basis is normalized, ``K_P`` is a convex combination of the weights and stays in the
-  same interval (Buchli note 3);
-- cost terms of Buchli Eq. (23)-(25) (:class:`GainCost`, :class:`TimedViaPointCost`,
-  :class:`EndEffectorAccelerationCost`), registered with :func:`dsrl_drake.learning.tasks.register_term`
-  as ``dmp_gain``, ``timed_via`` and ``ee_acceleration``;
-- :class:`DmpProblem`, the small problem object :func:`dsrl_drake.runs.learning.train` accepts.
-
-The exploration noise is constant over a rollout (as in the engine and the authors'
-implementations), not redrawn at every time step as Table 1's ``epsilon_t`` reads.
+Learning (Buchli Table 1) lives one layer up: :mod:`dsrl_drake.learning.dmp` (the
+control matrix ``DmpControl``, Table 1's ``dmp_pi2_config``, ``DmpProblem``) and
+:mod:`dsrl_drake.learning.costs.dmp` (the cost terms of Eq. (23)-(25)); the PD law of
+Eq. (20) and the kinematic backend are in :mod:`dsrl_drake.plants.joint_pd`. This module
+offers what they read: :meth:`Dmp.basis_activation` (the Gaussian activation ``w_{j,t_i}``
+of Eq. (17) of every parameter, Table 1's time-averaging weights),
+:meth:`Dmp.learner_states` (the phases, the learner's "states"), :meth:`Dmp.param_bounds`
+(gain weights in ``[k_min, k_max]``, Buchli note 3) and
+:meth:`Dmp.exploration_variances`.
 
 Pure numpy; never imports Drake.
 """
@@ -50,30 +38,18 @@ Pure numpy; never imports Drake.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
 from dsrl_drake.core.checks import as_float_array, check_int, check_positive
-from dsrl_drake.learning.exploration import DiagonalNoise
-from dsrl_drake.learning.pi2 import Pi2Config, Pi2Learner, StructuredControl
-from dsrl_drake.learning.tasks import CostTerm, Task, TrajectoryBatch, register_term
 
 __all__ = [
     "DEFAULT_ALPHA_S",
     "Dmp",
-    "DmpControl",
-    "DmpProblem",
     "DmpRollout",
-    "EndEffectorAccelerationCost",
-    "GainCost",
-    "NumpyDmpBackend",
     "PhaseBasis",
-    "TimedViaPointCost",
     "minimum_jerk",
-    "variable_gain_pd_torque",
 ]
 
 #: Canonical-system decay: the phase falls from 1 to 0.01 over the movement.
@@ -348,7 +324,7 @@ class Dmp:
 
     def param_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """``(lower, upper)`` of shape ``(P,)``: trajectory weights free, gain weights in
-        ``[k_min, k_max]`` of their DOF (Buchli note 3), for :class:`Pi2Config` ``bounds``."""
+        ``[k_min, k_max]`` of their DOF (Buchli note 3), for ``Pi2Config.bounds``."""
         lo = np.full(self.n_params, -np.inf)
         hi = np.full(self.n_params, np.inf)
         lo[self.gain_slice] = np.repeat(self.k_min, self.n_gain_basis)
@@ -498,11 +474,7 @@ class Dmp:
         q, _, _ = minimum_jerk(dmp.q0, dmp.goal, dmp.duration, dmp.times)
         return dmp.fit(q, ridge=ridge)
 
-    # --------------------------------------------------------------- for PI²
-    def control_model(self) -> DmpControl:
-        """The control matrix ``G(s)`` for :class:`~dsrl_drake.learning.pi2.Pi2Learner`."""
-        return DmpControl(self)
-
+    # ------------------------------------------------------ what PI² reads
     def basis_activation(self, x) -> np.ndarray:
         """Activation ``w_{j,t}`` (Eq. (17)) of every parameter at states ``x (..., >=1)``
         whose entry 0 is the phase: ``(..., P)`` (Buchli Table 1's time-averaging weights)."""
@@ -527,7 +499,7 @@ class Dmp:
         return peak[np.arange(n * B), np.repeat(np.arange(n), B)].reshape(n, B)
 
     def exploration_variances(self, traj_std, gain_std) -> np.ndarray:
-        """Diagonal noise variances ``(P,)`` for :class:`~dsrl_drake.learning.exploration.DiagonalNoise`.
+        """Diagonal noise variances ``(P,)`` (for the learner's ``DiagonalNoise``).
 
         Trajectory weight ``(d, j)`` gets ``(traj_std_d / sensitivity_{d,j})^2``, so one
         basis function's noise moves the reference of DOF d by ``traj_std_d`` rad at its
@@ -546,314 +518,6 @@ class Dmp:
             vt = np.where(sens > 0, (ts[:, None] / np.where(sens > 0, sens, 1.0)) ** 2, 0.0)
         return np.concatenate([vt.ravel(), np.repeat(gs**2, self.n_gain_basis)])
 
-    def pi2_config(self, **overrides) -> Pi2Config:
-        """:class:`Pi2Config` of Buchli Table 1: time-averaged update, gamma^n annealing,
-        range temperature with h = 10, no control cost, gain bounds; ``overrides`` win."""
-        lo, hi = self.param_bounds()
-        opts: dict[str, Any] = dict(update="pi2", annealing="decay", temperature="range",
-                                    h=10.0, R=0.0, bounds=(tuple(lo), tuple(hi)))
-        opts.update(overrides)
-        return Pi2Config(**opts)
-
     def __repr__(self) -> str:
         return (f"Dmp(n_dofs={self.n_dofs}, n_basis={self.n_basis}, "
                 f"n_gain_basis={self.n_gain_basis}, duration={self.duration}, dt={self.dt})")
-
-
-class DmpControl(StructuredControl):
-    """Block-diagonal control matrix of a :class:`Dmp` at phase states ``x (..., >=1)``.
-
-    Row d (d < n): DOF d's trajectory, ``g_t`` of Eq. (16) on the columns of
-    ``theta_ref^d``; row n + d: DOF d's gain schedule, ``g_K`` of Eq. (22) on those of
-    ``theta_K^d``. Rows have disjoint supports, so ``G R^-1 G^T`` is diagonal and the
-    engine's ``M`` is Table 1's projection per function approximator. The structured
-    products avoid the dense ``(..., 2n, P)`` array.
-    """
-
-    def __init__(self, dmp: Dmp) -> None:
-        if not isinstance(dmp, Dmp):
-            raise TypeError(f"dmp must be a Dmp, got {type(dmp).__name__}")
-        self.dmp = dmp
-
-    @property
-    def n_out(self) -> int:
-        return 2 * self.dmp.n_dofs
-
-    def __call__(self, x) -> np.ndarray:
-        dm = self.dmp
-        F = self.prepare(x)
-        ff, gk = F[0], F[1]
-        n, B, Bk = dm.n_dofs, dm.n_basis, dm.n_gain_basis
-        G = np.zeros(ff.shape[:-1] + (2 * n, dm.n_params))
-        for d in range(n):
-            G[..., d, d * B:(d + 1) * B] = dm.amplitude[d] * ff
-            o = n * B + d * Bk
-            G[..., n + d, o:o + Bk] = gk
-        return G
-
-    def prepare(self, x):
-        s = np.asarray(x, dtype=float)[..., 0]
-        dm = self.dmp
-        return (dm.forcing_features(s), dm.gain_features(s), dm.basis.activations(s),
-                dm.gain_basis.activations(s))
-
-    def apply(self, F, v) -> np.ndarray:
-        dm = self.dmp
-        vt, vk = dm.split(v)
-        yt = dm.amplitude * np.sum(F[0][..., None, :] * vt, axis=-1)
-        yk = np.sum(F[1][..., None, :] * vk, axis=-1)
-        return np.concatenate(np.broadcast_arrays(yt, yk), axis=-1)
-
-    def apply_T(self, F, y) -> np.ndarray:
-        dm = self.dmp
-        n = dm.n_dofs
-        y = np.asarray(y, dtype=float)
-        ut = (dm.amplitude * y[..., :n])[..., None] * F[0][..., None, :]
-        uk = y[..., n:, None] * F[1][..., None, :]
-        return dm.pack(ut, uk)
-
-    def gram_diag(self, F, rinv) -> np.ndarray:
-        dm = self.dmp
-        rt, rk = dm.split(np.broadcast_to(np.asarray(rinv, dtype=float), (dm.n_params,)))
-        at = dm.amplitude**2 * np.sum(rt * F[0][..., None, :] ** 2, axis=-1)
-        ak = np.sum(rk * F[1][..., None, :] ** 2, axis=-1)
-        return np.concatenate([at, ak], axis=-1)
-
-    def activation(self, F) -> np.ndarray:
-        n = self.dmp.n_dofs
-        return np.concatenate([np.tile(F[2], n), np.tile(F[3], n)], axis=-1)
-
-
-# ----------------------------------------------------------------- control law
-def variable_gain_pd_torque(q_d, qd_d, K, q, qd, xi, k_min=0.0, k_max=np.inf,
-                            tau_ff=None) -> tuple[np.ndarray, np.ndarray]:
-    """Buchli Eq. (20): ``T = K (q_d - q) + xi sqrt(K) (qd_d - qd) + T_ff`` per joint.
-
-    ``K`` is first clipped to ``[k_min, k_max]`` (Buchli note 3; ``k_min >= 0`` keeps
-    ``sqrt(K)`` real). Everything broadcasts over leading axes; returns ``(tau,
-    K_applied)``. Units: K in Nm/rad, xi in Nm s/rad per sqrt(Nm/rad) (so that
-    ``xi sqrt(K)`` is a damping in Nm s/rad), torques in Nm.
-    """
-    K = np.minimum(np.maximum(np.asarray(K, dtype=float), k_min), k_max)
-    tau = K * (np.asarray(q_d) - q) + np.asarray(xi) * np.sqrt(K) * (np.asarray(qd_d) - qd)
-    if tau_ff is not None:
-        tau = tau + tau_ff
-    return tau, K
-
-
-# ------------------------------------------------------------- cost terms (Eq. 23)
-def _signal(traj: TrajectoryBatch, name: str) -> np.ndarray:
-    if name == "x":
-        return traj.x
-    if name not in traj.extras:
-        raise ValueError(f"trajectories have no signal {name!r} (extras: "
-                         f"{sorted(traj.extras)})")
-    return np.asarray(traj.extras[name], dtype=float)
-
-
-@dataclass
-class GainCost(CostTerm):
-    """``W_gain sum_i K_P,t^i`` per step (Buchli Eq. (23)) on the applied gains
-    (``traj.stiffness``); ``weight`` None means ``1/N`` (Buchli Sec. 5.1: W_gain = 1/N)."""
-
-    weight: float | None = None
-    name: str = "gain"
-    kind: str = "step"
-
-    def __call__(self, traj):
-        if traj.stiffness is None:
-            raise ValueError("the gain cost needs trajectories with logged gains (stiffness)")
-        w = 1.0 / traj.n_steps if self.weight is None else float(self.weight)
-        return w * np.sum(traj.stiffness, axis=-1)
-
-
-@dataclass
-class TimedViaPointCost(CostTerm):
-    """``W_via sum_l delta(t - t_l) ||x_{idx_l}(t) - target_l||`` (Buchli Eq. (24), (25)).
-
-    Un-squared Euclidean distance (for one index: ``|x_i - target|``) of the sample at
-    ``t_l`` (index ``k_l = round(t_l / dt)``) of ``signal`` (``"x"``: the measured joint
-    positions; else a key of ``traj.extras``, e.g. ``"ee"``). The cost of sample ``k``
-    is booked at step ``k - 1``, the step that reached it, so the cost-to-go of the
-    time-averaged PI² update sees it from the steps that can influence it.
-
-    Parameters
-    ----------
-    times
-        Via times ``t_l`` in s (``0 < t_l <= T dt``).
-    targets
-        One target per via (a list of numbers, one per index).
-    indices
-        Per via, the components of the signal compared (default: the first
-        ``len(target)``).
-    weight
-        W_via (2000 in Buchli Sec. 5.1).
-    """
-
-    times: list = field(default_factory=list)
-    targets: list = field(default_factory=list)
-    indices: list | None = None
-    signal: str = "x"
-    weight: float = 2000.0
-    name: str = "via"
-    kind: str = "step"
-
-    def __post_init__(self):
-        if len(self.times) == 0 or len(self.times) != len(self.targets):
-            raise ValueError(f"timed via points need one target per time, got "
-                             f"{len(self.times)} times and {len(self.targets)} targets")
-        self.times = [check_positive(f"times[{i}]", t) for i, t in enumerate(self.times)]
-        self.targets = [as_float_array(f"targets[{i}]", np.atleast_1d(t), ndim=1)
-                        for i, t in enumerate(self.targets)]
-        if self.indices is None:
-            self.indices = [list(range(t.shape[0])) for t in self.targets]
-        if len(self.indices) != len(self.targets):
-            raise ValueError("indices must give one list of components per via point")
-        idx = []
-        for i, (ix, t) in enumerate(zip(self.indices, self.targets)):
-            ix = [check_int(f"indices[{i}]", j, minimum=0) for j in np.atleast_1d(ix).tolist()]
-            if len(ix) != t.shape[0]:
-                raise ValueError(f"via point {i}: {len(ix)} indices for a {t.shape[0]}-D target")
-            idx.append(ix)
-        self.indices = idx
-
-    def steps(self, dt: float, n_steps: int) -> list[int]:
-        """Sample indices ``k_l`` of the via times (validated against the horizon)."""
-        ks = []
-        for t in self.times:
-            k = int(round(t / dt))
-            if abs(k * dt - t) > 1e-6 * max(1.0, t) or not 1 <= k <= n_steps:
-                raise ValueError(f"via time {t} s is not a sample time in (0, {n_steps * dt}] "
-                                 f"of the dt = {dt} grid")
-            ks.append(k)
-        return ks
-
-    def distances(self, traj: TrajectoryBatch) -> np.ndarray:
-        """``(..., S, L)`` un-weighted distances at the via times (for reports)."""
-        x = _signal(traj, self.signal)
-        ks = self.steps(traj.dt, traj.n_steps)
-        out = []
-        for k, ix, tgt in zip(ks, self.indices, self.targets):
-            if max(ix) >= x.shape[-1]:
-                raise ValueError(f"via index {max(ix)} out of range for signal {self.signal!r} "
-                                 f"of dimension {x.shape[-1]}")
-            e = x[..., k, ix] - tgt
-            out.append(np.sqrt(np.sum(e * e, axis=-1)))
-        return np.stack(out, axis=-1)
-
-    def __call__(self, traj):
-        dist = self.distances(traj)
-        out = np.zeros(dist.shape[:-1] + (traj.n_steps,))
-        for l, k in enumerate(self.steps(traj.dt, traj.n_steps)):
-            out[..., k - 1] += self.weight * dist[..., l]
-        return out
-
-
-@dataclass
-class EndEffectorAccelerationCost(CostTerm):
-    """``W_acc ||xdd||`` per step (Buchli Eq. (23)), ``xdd`` the end-effector acceleration.
-
-    Central second differences of ``signal`` (default the logged end-effector positions
-    ``extras["ee"]``): ``xdd_k = (x_{k+1} - 2 x_k + x_{k-1}) / dt^2`` for samples
-    k = 1..T-1, booked at step k - 1 (the last step costs 0). ``weight`` None means
-    ``1/N`` (Buchli Sec. 5.1: W_acc = 1/N).
-    """
-
-    weight: float | None = None
-    signal: str = "ee"
-    name: str = "acc"
-    kind: str = "step"
-
-    def __call__(self, traj):
-        x = _signal(traj, self.signal)
-        w = 1.0 / traj.n_steps if self.weight is None else float(self.weight)
-        a = (x[..., 2:, :] - 2.0 * x[..., 1:-1, :] + x[..., :-2, :]) / traj.dt**2
-        q = np.sqrt(np.sum(a * a, axis=-1))
-        pad = np.zeros(q.shape[:-1] + (1,))
-        return w * np.concatenate([q, pad], axis=-1)
-
-
-register_term("dmp_gain", GainCost)
-register_term("timed_via", TimedViaPointCost)
-register_term("ee_acceleration", EndEffectorAccelerationCost)
-
-
-# ---------------------------------------------------------- backends and problem
-class NumpyDmpBackend:
-    """Kinematic backend: perfect tracking of the DMP reference (fast, for tests/studies).
-
-    ``run(thetas (N, P), seeds=None)`` returns a :class:`TrajectoryBatch` with ``x`` =
-    the reference positions ``(N, 1, T+1, n)``, ``velocities`` the reference velocities,
-    ``stiffness`` the clipped gains of steps 0..T-1, ``policy_states`` the phases
-    ``(N, 1, T, 1)`` and, with ``fk`` (``(..., n) -> (..., 3)``), ``extras["ee"]``. The
-    Drake backend of :mod:`dsrl_drake.scenarios.joint_pd` has the same layout with the
-    measured trajectories.
-    """
-
-    def __init__(self, dmp: Dmp, fk: Callable[[np.ndarray], np.ndarray] | None = None):
-        if not isinstance(dmp, Dmp):
-            raise TypeError(f"dmp must be a Dmp, got {type(dmp).__name__}")
-        self.dmp = dmp
-        self.fk = fk
-        self.n_params = dmp.n_params
-        self.dt = dmp.dt
-        self.n_steps = dmp.n_steps
-
-    def run(self, thetas, seeds=None) -> TrajectoryBatch:
-        th = as_float_array("thetas", thetas, ndim=2, shape=(self.n_params,), finite=False)
-        bad = ~np.all(np.isfinite(th), axis=1)
-        ro = self.dmp.rollout(np.where(bad[:, None], 0.0, th))
-        N, T = th.shape[0], self.n_steps
-        extras = {"q_d": ro.q[:, None].copy(), "qd_d": ro.qd[:, None].copy()}
-        if self.fk is not None:
-            extras["ee"] = np.asarray(self.fk(ro.q[:, None]), dtype=float)
-        states = np.broadcast_to(self.dmp.learner_states(), (N, 1, T, 1)).copy()
-        tb = TrajectoryBatch(x=ro.q[:, None], dt=self.dt, policy_states=states,
-                             stiffness=ro.gains[:, None, :T], velocities=ro.qd[:, None],
-                             extras=extras, failed=bad)
-        for a in [tb.x, tb.velocities, tb.stiffness, *tb.extras.values()]:
-            a[bad] = np.nan
-        return tb
-
-    def close(self) -> None:
-        pass
-
-
-@dataclass
-class DmpProblem:
-    """What :func:`dsrl_drake.runs.learning.train` needs for the DMP family.
-
-    Attributes
-    ----------
-    dmp : Dmp
-        Initial policy (``dmp.theta`` is every learner's theta0).
-    task : Task
-    backend
-        ``run(thetas (N, P), seeds=None) -> TrajectoryBatch`` with ``policy_states`` the
-        phases (``NumpyDmpBackend`` or the Drake backend of
-        :mod:`dsrl_drake.scenarios.joint_pd`).
-    variances : array (P,)
-        Exploration variances (:meth:`Dmp.exploration_variances`).
-    pi2 : Pi2Config
-        Learner options (seed overridden per learner); default :meth:`Dmp.pi2_config`.
-    """
-
-    dmp: Dmp
-    task: Task
-    backend: Any
-    variances: np.ndarray
-    pi2: Pi2Config | None = None
-
-    def __post_init__(self):
-        self.variances = as_float_array("variances", self.variances, ndim=1,
-                                        shape=(self.dmp.n_params,))
-        if self.pi2 is None:
-            self.pi2 = self.dmp.pi2_config()
-        self.sampler = DiagonalNoise(self.variances)
-        self._control = self.dmp.control_model()
-
-    def make_learner(self, seed: int) -> Pi2Learner:
-        cfg = Pi2Config.from_dict({**self.pi2.to_dict(), "seed": int(seed)})
-        return Pi2Learner(self.dmp.theta, self.sampler, cfg, control_matrix=self._control,
-                          basis_activation=self.dmp.basis_activation)
-

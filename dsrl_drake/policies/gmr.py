@@ -15,52 +15,34 @@ and the learned parameter vector packs, per kernel, the row-major ``A_k`` and
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from dsrl_drake.core.checks import as_float_array, as_generator, check_int, check_positive
+from dsrl_drake.core.checks import as_float_array, check_int, check_positive
+from dsrl_drake.core.io import load_npz, write_npz
+from dsrl_drake.policies.gmm import (
+    ParamLayout,
+    control_matrix_from,
+    fit_gmm,
+    pack_theta,
+    unpack_theta,
+)
 
+__all__ = [
+    "PARAMETERIZATIONS",
+    "GmrPolicy",
+    "ParamLayout",
+    "control_matrix_from",
+    "fit_gmm",
+    "pack_theta",
+    "rollout",
+    "unpack_theta",
+]
+
+#: ``"delta"``: theta is the change from the demonstrated GMR (Rey Eq. (12)-(13));
+#: ``"absolute"``: theta is the regression itself (Rey Eq. (11)).
 PARAMETERIZATIONS = ("delta", "absolute")
-
-
-# --------------------------------------------------------------------- packing
-def pack_theta(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Pack ``A (..., K, n_out, n_in)`` and ``b (..., K, n_out)`` into theta ``(..., P)``.
-
-    Per kernel theta^k = [row-major vec(A^k), b^k] (Rey Eq. (10)-(11), (44)-(45)).
-    """
-    A = np.asarray(A, float)
-    b = np.asarray(b, float)
-    lead = A.shape[:-3]
-    K, n_out, n_in = A.shape[-3:]
-    per_k = np.concatenate([A.reshape(*lead, K, n_out * n_in), b], axis=-1)
-    return per_k.reshape(*lead, K * n_out * (n_in + 1))
-
-
-def unpack_theta(theta: np.ndarray, n_components: int, n_out: int, n_in: int):
-    """Inverse of :func:`pack_theta`: theta ``(..., P)`` -> ``A (..., K, n_out, n_in), b``."""
-    theta = np.asarray(theta, float)
-    lead = theta.shape[:-1]
-    per_k = theta.reshape(*lead, n_components, n_out * (n_in + 1))
-    A = per_k[..., : n_out * n_in].reshape(*lead, n_components, n_out, n_in)
-    b = per_k[..., n_out * n_in:]
-    return A, b
-
-
-@dataclass(frozen=True)
-class ParamLayout:
-    """What each entry of theta is: kernel, output row, input column (-1 for b), block."""
-
-    kernel: np.ndarray
-    row: np.ndarray
-    col: np.ndarray
-    block: np.ndarray
-
-    @property
-    def is_bias(self) -> np.ndarray:
-        return self.col < 0
 
 
 # ---------------------------------------------------------------------- policy
@@ -357,7 +339,13 @@ class GmrPolicy:
         """h_k(x) of Rey Eq. (2), shape (..., K); sums to 1 over k."""
         return np.exp(self.log_responsibilities(x))
 
-    def _thetas_to_Ab(self, thetas):
+    def kernel_parameters(self, thetas=None) -> tuple[np.ndarray, np.ndarray]:
+        """``A (..., K, n_out, n_in), b (..., K, n_out)`` of ``thetas (..., P)``.
+
+        ``thetas`` are in this policy's parameterization (``"delta"``: added to the
+        demonstrated theta, Rey Eq. (12)-(13)); None: the policy's own ``A, b``.
+        Feed them to :meth:`evaluate` to evaluate many steps without re-unpacking.
+        """
         if thetas is None:
             return self._A, self._b
         thetas = self._check_theta(thetas, batched=True)
@@ -365,7 +353,12 @@ class GmrPolicy:
             thetas = thetas + self._theta0_abs
         return unpack_theta(thetas, self.n_components, self._n_out, self._n_in)
 
-    def _evaluate(self, x: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def evaluate(self, x: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``y(x) = sum_k h_k(x) (A_k x + b_k)`` (Rey Eq. (1)) for given kernel parameters.
+
+        The hot path of :meth:`__call__`: ``x (..., n_in)`` float is not validated;
+        ``A, b`` from :meth:`kernel_parameters` broadcast against its leading axes.
+        """
         h = np.exp(self._log_resp(x))
         lin = np.einsum("...koi,...i->...ko", A, x) + b
         return np.einsum("...k,...ko->...o", h, lin)
@@ -377,8 +370,8 @@ class GmrPolicy:
         the leading dimensions of ``x``; default: the policy's own theta.
         """
         x = self._check_x(x)
-        A, b = self._thetas_to_Ab(thetas)
-        return self._evaluate(x, A, b)
+        A, b = self.kernel_parameters(thetas)
+        return self.evaluate(x, A, b)
 
     def predict(self, x, thetas=None) -> dict[str, np.ndarray]:
         """Outputs split into named blocks, e.g. ``{"velocity": ..., "stiffness": ...}``."""
@@ -394,7 +387,7 @@ class GmrPolicy:
         x = self._check_x(x)
         if self._parameterization == "absolute":
             return np.zeros(x.shape[:-1] + (self._n_out,))
-        return self._evaluate(x, self._A0, self._b0)
+        return self.evaluate(x, self._A0, self._b0)
 
     def control_matrix(self, x) -> np.ndarray:
         """G_x of Rey Eq. (8)-(9) / (42)-(43), shape (..., n_out, P).
@@ -457,11 +450,13 @@ class GmrPolicy:
             block_sizes=np.array([s for _, s in self._blocks]))
 
     @classmethod
-    def from_arrays(cls, arrays) -> GmrPolicy:
+    def from_arrays(cls, arrays, *, source: str | os.PathLike | None = None) -> GmrPolicy:
+        """The policy described by :meth:`to_arrays`' arrays (``source`` names them in errors)."""
         need = {"priors", "means", "covariances", "n_in", "theta", "block_names", "block_sizes"}
         missing = need - set(arrays)
         if missing:
-            raise ValueError(f"not a GmrPolicy archive: missing {sorted(missing)}")
+            where = "" if source is None else f"{source}: "
+            raise ValueError(f"{where}not a GmrPolicy archive: missing {sorted(missing)}")
         blocks = tuple((str(n), int(s)) for n, s in zip(arrays["block_names"],
                                                         arrays["block_sizes"]))
         return cls(arrays["priors"], arrays["means"], arrays["covariances"],
@@ -471,33 +466,22 @@ class GmrPolicy:
                    theta=arrays["theta"])
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the policy to ``path`` (.npz, no pickle), atomically."""
+        """Write the policy to ``path`` (.npz, no pickle), atomically (``core.io``)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez(tmp, **self.to_arrays())
-        os.replace(tmp, path)
-        return path
+        return write_npz(path, **self.to_arrays())
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> GmrPolicy:
-        """Read a policy written by :meth:`save`."""
+        """Read a policy written by :meth:`save`.
+
+        ``FileNotFoundError`` if it does not exist, ``ValueError`` naming the file if
+        it is not a readable npz (truncated, corrupt) or not a policy archive.
+        """
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"policy file not found: {path}")
-        with np.load(path, allow_pickle=False) as data:
-            return cls.from_arrays({k: data[k] for k in data.files})
-
-
-def control_matrix_from(h: np.ndarray, x: np.ndarray, n_out: int) -> np.ndarray:
-    """Assemble G (..., n_out, P) from responsibilities ``h (..., K)`` and inputs ``x``."""
-    lead = np.broadcast_shapes(h.shape[:-1], x.shape[:-1])
-    K, n_in = h.shape[-1], x.shape[-1]
-    G = np.zeros(lead + (n_out, K, n_out * (n_in + 1)))
-    for j in range(n_out):
-        G[..., j, :, j * n_in:(j + 1) * n_in] = h[..., :, None] * x[..., None, :]
-        G[..., j, :, n_out * n_in + j] = h
-    return G.reshape(lead + (n_out, K * n_out * (n_in + 1)))
+        return cls.from_arrays(load_npz(path), source=path)
 
 
 def _check_blocks(blocks, n_in: int, n_out: int) -> tuple[tuple[str, int], ...]:
@@ -521,32 +505,6 @@ def _check_blocks(blocks, n_in: int, n_out: int) -> tuple[tuple[str, int], ...]:
     if total != n_out:
         raise ValueError(f"blocks {blocks} cover {total} outputs, the GMM has {n_out}")
     return blocks
-
-
-# ------------------------------------------------------------------------- GMM
-def fit_gmm(data, n_components: int, *, seed, reg_covar: float = 1e-6, max_iter: int = 500,
-            n_init: int = 1, tol: float = 1e-6):
-    """EM fit of a full-covariance GMM on standardized data (scikit-learn), mapped back.
-
-    Returns ``priors (K,), means (K, D), covariances (K, D, D)`` in data units.
-    ``reg_covar`` is relative to each dimension's variance; a constant column
-    (e.g. a uniform default stiffness) gets an absolute variance ``reg_covar``.
-    """
-    from sklearn.mixture import GaussianMixture
-
-    data = as_float_array("data", data, ndim=2)
-    rng = as_generator(seed)
-    mu = data.mean(axis=0)
-    sd = data.std(axis=0)
-    sd = np.where(sd > 1e-12 * np.maximum(1.0, np.abs(mu)), sd, 1.0)
-    z = (data - mu) / sd
-    gmm = GaussianMixture(n_components=n_components, covariance_type="full",
-                          reg_covar=reg_covar, max_iter=max_iter, n_init=n_init, tol=tol,
-                          random_state=int(rng.integers(2**31 - 1)))
-    gmm.fit(z)
-    means = gmm.means_ * sd + mu
-    covs = gmm.covariances_ * sd[None, :, None] * sd[None, None, :]
-    return gmm.weights_.copy(), means, covs
 
 
 # -------------------------------------------------------------------- rollouts
@@ -585,7 +543,7 @@ def rollout(policy: GmrPolicy, x0, dt: float, n_steps: int, thetas=None,
     if x0.shape[-1] != n_int:
         raise ValueError(f"x0 has last dimension {x0.shape[-1]}, the policy integrates "
                          f"{n_int} states")
-    A, b = policy._thetas_to_Ab(thetas)
+    A, b = policy.kernel_parameters(thetas)
     lead = np.broadcast_shapes(x0.shape[:-1], A.shape[:-3])
     z = np.broadcast_to(x0, lead + (n_int,)).copy()
     traj = np.empty(lead + (n_steps + 1, n_int))
@@ -594,7 +552,7 @@ def rollout(policy: GmrPolicy, x0, dt: float, n_steps: int, thetas=None,
     n_in = policy.n_in
     stopped = np.zeros(lead, dtype=bool)
     for i in range(n_steps):
-        y = policy._evaluate(z[..., :n_in], A, b)
+        y = policy.evaluate(z[..., :n_in], A, b)
         if outs is not None:
             outs[..., i, :] = y
         z_new = z + y[..., :n_int] * dt

@@ -11,27 +11,8 @@ i.e. a joint GMM on ``(x, xdot)`` whose blocks satisfy ``mu_xdot^k = A_k (mu_x^k
 ``A_k + A_k^T`` negative definite, makes ``V(x) = ||x - x*||^2`` a Lyapunov function of the
 continuous-time system (global asymptotic stability at ``x*``).
 
-Parameterization (our choice, differs from the paper)
-------------------------------------------------------
-The original SEDS optimizes ``A_k`` directly under nonlinear constraints on the eigenvalues
-of ``A_k + A_k^T``. Here the constraint holds *by construction*::
-
-    A_k = -(M_k M_k^T + c I) + (W_k - W_k^T),   M_k lower triangular, W_k strictly upper,
-
-so ``sym(A_k) = -(M_k M_k^T + c I) <= -c I`` (``c`` the margin) and every ``A_k`` with
-``max eig sym(A_k) <= -c`` is reachable (Cholesky of the PSD part plus any skew part). The
-problem is then unconstrained apart from simple box bounds and is solved with L-BFGS-B with
-analytic gradients (checked against finite differences in the tests). The box bounds keep the
-log-parameters in a safe numeric range and the component centres within the data's bounding
-box enlarged by 50 % per side: without them the MSE objective (which sees the mixture only
-through the responsibilities on the data) tends to push small, stiff components far outside
-the data, which is harmless on the data but gives a stiff, badly integrable field elsewhere.
-
-The other decision variables are the priors (softmax of logits), the input means ``mu_x^k``
-and Cholesky factors of ``Sigma_x^k`` (log-diagonal, plus ``reg_covar * I``); for the
-likelihood objective also a Cholesky factor of the conditional velocity covariance
-``Sigma_xdot|x^k``, so the joint covariance is ``[[Sx, Sx A^T], [A Sx, A Sx A^T + Sc]]``
-and the joint density factorizes as ``N(x; mu_x, Sx) N(xdot; A (x - x*), Sc)``.
+The parameterization (stability by construction), its packing and the objectives are in
+:mod:`dsrl_drake.policies.seds_parameterization`.
 
 Objectives: ``"mse"`` = ``1/(2T) sum_t ||xdot_hat(x_t) - xdot_t||^2``; ``"likelihood"`` = the
 negative mean log-likelihood of the pairs ``(x_t, xdot_t)`` under the joint GMM.
@@ -55,6 +36,14 @@ import numpy as np
 from scipy.optimize import minimize
 
 from dsrl_drake.core.checks import as_float_array, as_generator, check_int, check_positive
+from dsrl_drake.policies.seds_parameterization import (
+    LOGIT_BOUNDS,
+    DecisionLayout,
+    log_gauss,
+    logsumexp,
+    seds_objective,
+    stable_A,
+)
 
 __all__ = [
     "OBJECTIVES",
@@ -69,25 +58,12 @@ __all__ = [
 #: Objectives accepted by :func:`fit_seds`.
 OBJECTIVES: tuple[str, ...] = ("mse", "likelihood")
 
-_LOG2PI = np.log(2.0 * np.pi)
-# Box bounds (standardized units) on log-diagonals of Cholesky factors and on prior logits:
-# Cholesky diagonals in [e^-8, 10] times the data scale, prior ratios up to e^60. Means are
-# kept in the data's bounding box enlarged by _MEAN_BOX on each side (see fit_seds).
-_LOGDIAG_BOUNDS = (-8.0, float(np.log(10.0)))
-_LOGIT_BOUNDS = (-30.0, 30.0)
+# Means are kept in the data's bounding box enlarged by _MEAN_BOX on each side (see fit_seds).
 _MEAN_BOX = 0.5
 # The feasible initialization clips sym(A_k)'s eigenvalues to <= -(c + _INIT_CLIP)
 # (standardized units): strictly inside, since at the boundary (M_k singular) the gradient
 # with respect to M_k vanishes in the singular directions.
 _INIT_CLIP = 1e-2
-
-
-def _logsumexp(a: np.ndarray, axis=None, keepdims: bool = False) -> np.ndarray:
-    """Plain log-sum-exp (scipy's adds ~50 us of overhead per call, this runs per iteration)."""
-    m = np.max(a, axis=axis, keepdims=True)
-    m = np.where(np.isfinite(m), m, 0.0)
-    out = np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m
-    return out if keepdims else np.squeeze(out, axis=axis)
 
 
 # --------------------------------------------------------------------------- conditions
@@ -246,9 +222,9 @@ class SedsResult:
         """``h_k(x)``, shape (..., K), for positions ``x (..., d)`` in the original frame."""
         d = self.dim
         x = as_float_array("x", x, shape=(d,))
-        ll = _log_gauss(x[..., None, :] - self.means[:, :d], self.covariances[:, :d, :d])
+        ll = log_gauss(x[..., None, :] - self.means[:, :d], self.covariances[:, :d, :d])
         ll = ll + np.log(self.priors)
-        return np.exp(ll - _logsumexp(ll, axis=-1, keepdims=True))
+        return np.exp(ll - logsumexp(ll, axis=-1, keepdims=True))
 
     def velocity(self, x) -> np.ndarray:
         """GMR velocity ``sum_k h_k(x) A_k (x - x*)``, shape (..., d)."""
@@ -274,177 +250,12 @@ class SedsResult:
                          **kwargs)
 
 
-# ---------------------------------------------------------------------- parameter packing
-class _Layout:
-    """Slices of the flat decision vector (standardized units)."""
-
-    def __init__(self, k: int, d: int, likelihood: bool):
-        self.k, self.d, self.likelihood = k, d, likelihood
-        self.tril = np.tril_indices(d)
-        self.triu1 = np.triu_indices(d, 1)
-        self.is_diag = self.tril[0] == self.tril[1]
-        nt, ns = len(self.tril[0]), len(self.triu1[0])
-        sizes = [("w", k), ("m", k * d), ("lx", k * nt), ("M", k * nt), ("W", k * ns)]
-        if likelihood:
-            sizes.append(("lc", k * nt))
-        self.slices, start = {}, 0
-        for name, n in sizes:
-            self.slices[name] = slice(start, start + n)
-            start += n
-        self.size = start
-        self.nt, self.ns = nt, ns
-
-    def _tri(self, flat: np.ndarray, log_diag: bool) -> np.ndarray:
-        k, d = self.k, self.d
-        v = flat.reshape(k, self.nt)
-        L = np.zeros((k, d, d))
-        vals = np.where(self.is_diag, np.exp(v), v) if log_diag else v
-        L[:, self.tril[0], self.tril[1]] = vals
-        return L
-
-    def unpack(self, p: np.ndarray) -> dict:
-        k, d, s = self.k, self.d, self.slices
-        out = {
-            "w": p[s["w"]],
-            "m": p[s["m"]].reshape(k, d),
-            "Lx": self._tri(p[s["lx"]], True),
-            "M": self._tri(p[s["M"]], False),
-        }
-        W = np.zeros((k, d, d))
-        W[:, self.triu1[0], self.triu1[1]] = p[s["W"]].reshape(k, self.ns)
-        out["W"] = W
-        if self.likelihood:
-            out["Lc"] = self._tri(p[s["lc"]], True)
-        return out
-
-    def pack_tri(self, L: np.ndarray, log_diag: bool) -> np.ndarray:
-        v = L[:, self.tril[0], self.tril[1]].copy()
-        if log_diag:
-            v[:, self.is_diag] = np.log(v[:, self.is_diag])
-        return v.ravel()
-
-    def pack(self, w, m, Lx, M, W, Lc=None) -> np.ndarray:
-        parts = [w, m.ravel(), self.pack_tri(Lx, True), self.pack_tri(M, False),
-                 W[:, self.triu1[0], self.triu1[1]].ravel()]
-        if self.likelihood:
-            parts.append(self.pack_tri(Lc, True))
-        return np.concatenate(parts)
-
-    def grad_tri(self, GL: np.ndarray, L: np.ndarray, log_diag: bool) -> np.ndarray:
-        g = GL[:, self.tril[0], self.tril[1]].copy()
-        if log_diag:  # dL_ii / dlog L_ii = L_ii
-            g[:, self.is_diag] *= L[:, self.tril[0], self.tril[1]][:, self.is_diag]
-        return g.ravel()
-
-    def bounds(self, m_lo: np.ndarray, m_hi: np.ndarray) -> list[tuple[float | None, float | None]]:
-        b: list[tuple[float | None, float | None]] = [(None, None)] * self.size
-        s = self.slices
-        for i in range(s["w"].start, s["w"].stop):
-            b[i] = _LOGIT_BOUNDS
-        lo, hi = np.tile(m_lo, self.k), np.tile(m_hi, self.k)
-        for j, i in enumerate(range(s["m"].start, s["m"].stop)):
-            b[i] = (float(lo[j]), float(hi[j]))
-        names = ["lx", "lc"] if self.likelihood else ["lx"]
-        diag_pos = np.nonzero(np.tile(self.is_diag, self.k))[0]
-        for name in names:
-            for i in s[name].start + diag_pos:
-                b[int(i)] = _LOGDIAG_BOUNDS
-        return b
-
-
-def _A_from(M: np.ndarray, W: np.ndarray, c: float) -> np.ndarray:
-    d = M.shape[-1]
-    return -(M @ np.swapaxes(M, -1, -2) + c * np.eye(d)) + (W - np.swapaxes(W, -1, -2))
-
-
-# ----------------------------------------------------------------------- objective
-def _log_gauss(u: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """log N(u; 0, cov_k) for ``u (..., K, d)``, ``cov (K, d, d)``."""
-    d = cov.shape[-1]
-    chol = np.linalg.cholesky(cov)
-    inv = np.linalg.inv(cov)
-    quad = np.einsum("...ki,kij,...kj->...k", u, inv, u)
-    logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
-    return -0.5 * (d * _LOG2PI + logdet + quad)
-
-
-def _gauss_terms(u: np.ndarray, cov: np.ndarray):
-    """Log-density and its ingredients for ``u (N, K, d)``: (logN (N,K), inv (K,d,d), w)."""
-    d = cov.shape[-1]
-    chol = np.linalg.cholesky(cov)
-    inv = np.linalg.inv(cov)
-    w = np.einsum("kij,nkj->nki", inv, u)  # cov^-1 u
-    quad = np.einsum("nki,nki->nk", u, w)
-    logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
-    return -0.5 * (d * _LOG2PI + logdet + quad), inv, w
-
-
-def _cov_grad(g: np.ndarray, inv: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """sum_t g_tk dlogN_tk/dSigma_k = 1/2 (sum_t g w w^T - (sum_t g) Sigma^-1), (K,d,d)."""
-    return 0.5 * (np.einsum("nk,nki,nkj->kij", g, w, w) - g.sum(0)[:, None, None] * inv)
-
-
-def _objective(p: np.ndarray, lay: _Layout, X: np.ndarray, V: np.ndarray, c: float,
-               reg: float, objective: str, want_grad: bool = True):
-    """Objective and gradient in standardized coordinates (goal at the origin)."""
-    n, d = X.shape
-    q = lay.unpack(p)
-    w, m, Lx, M, Wm = q["w"], q["m"], q["Lx"], q["M"], q["W"]
-    eye = np.eye(d)
-    A = _A_from(M, Wm, c)
-    Sx = Lx @ np.swapaxes(Lx, -1, -2) + reg * eye
-    log_pi = w - _logsumexp(w)
-    ux = X[:, None, :] - m[None]  # (N,K,d)
-    lnx, inv_x, wx = _gauss_terms(ux, Sx)
-    ell = log_pi + lnx  # (N,K)
-    Y = np.einsum("kij,nj->nki", A, X)  # A_k x_t
-
-    if objective == "mse":
-        h = np.exp(ell - _logsumexp(ell, axis=1, keepdims=True))
-        f = np.einsum("nk,nki->ni", h, Y)
-        e = f - V
-        val = 0.5 * np.sum(e * e) / n
-        if not want_grad:
-            return val
-        GA = np.einsum("nk,ni,nj->kij", h, e, X) / n
-        G_ell = h * np.einsum("ni,nki->nk", e, Y - f[:, None, :]) / n
-        grad_c = None
-    else:
-        Sc = q["Lc"] @ np.swapaxes(q["Lc"], -1, -2) + reg * eye
-        uv = V[:, None, :] - Y
-        lnc, inv_c, wc = _gauss_terms(uv, Sc)
-        r = ell + lnc
-        lse = _logsumexp(r, axis=1)
-        val = -np.mean(lse)
-        if not want_grad:
-            return val
-        gamma = np.exp(r - lse[:, None])
-        G_ell = -gamma / n
-        # dlogN(v; A x, Sc)/dA = Sc^-1 (v - A x) x^T
-        GA = np.einsum("nk,nki,nj->kij", G_ell, wc, X)
-        GSc = _cov_grad(G_ell, inv_c, wc)
-        grad_c = lay.grad_tri(2.0 * GSc @ q["Lc"], q["Lc"], True)
-
-    # back-propagate into priors, means and input covariances through ell
-    g_w = G_ell.sum(0) - np.exp(log_pi) * G_ell.sum()
-    g_m = np.einsum("nk,nki->ki", G_ell, wx)
-    GSx = _cov_grad(G_ell, inv_x, wx)
-    g_lx = lay.grad_tri(2.0 * GSx @ Lx, Lx, True)
-    # A = -(M M^T + c I) + (W - W^T)
-    g_M = lay.grad_tri(-(GA + np.swapaxes(GA, -1, -2)) @ M, M, False)
-    g_W = (GA - np.swapaxes(GA, -1, -2))[:, lay.triu1[0], lay.triu1[1]].ravel()
-    parts = [g_w, g_m.ravel(), g_lx, g_M, g_W]
-    if grad_c is not None:
-        parts.append(grad_c)
-    return val, np.concatenate(parts)
-
-
 # -------------------------------------------------------------------------- helpers
 def _residual_cov(X, V, A, m, Sx, log_pi, reg):
     """Responsibility-weighted covariance of ``v - A_k x`` per component, (K,d,d)."""
     d = X.shape[1]
-    ell = log_pi + _log_gauss(X[:, None, :] - m[None], Sx)
-    h = np.exp(ell - _logsumexp(ell, axis=1, keepdims=True))
+    ell = log_pi + log_gauss(X[:, None, :] - m[None], Sx)
+    h = np.exp(ell - logsumexp(ell, axis=1, keepdims=True))
     R = V[:, None, :] - np.einsum("kij,nj->nki", A, X)
     wsum = h.sum(0)
     cov = np.einsum("nk,nki,nkj->kij", h, R, R) / np.maximum(wsum, 1e-12)[:, None, None]
@@ -488,11 +299,11 @@ def _init_params(X, V, k, lay, c, reg, rng, init, sx, sv, goal, bounds):
     Sx0 = covs[:, :d, :d]
     Lx0 = _chol_minus_reg(Sx0, reg)  # the model adds reg back
     log_pi = np.log(np.clip(priors, 1e-12, None))
-    w0 = np.clip(log_pi - log_pi.max(), *_LOGIT_BOUNDS)
+    w0 = np.clip(log_pi - log_pi.max(), *LOGIT_BOUNDS)
     Lc0 = None
     if lay.likelihood:
         Sx_full = Lx0 @ np.swapaxes(Lx0, -1, -2) + reg * np.eye(d)
-        Sc0 = _residual_cov(X, V, A0, m0, Sx_full, w0 - _logsumexp(w0), reg)
+        Sc0 = _residual_cov(X, V, A0, m0, Sx_full, w0 - logsumexp(w0), reg)
         Lc0 = _chol_minus_reg(Sc0, reg)
     p0 = lay.pack(w0, m0, Lx0, M0, W0, Lc0)
     lo = np.array([b[0] if b[0] is not None else -np.inf for b in bounds])
@@ -643,15 +454,15 @@ def fit_seds(
     Xs, Vs = Xc / sx, V / sv
     c = margin * sx / sv  # margin in standardized units
 
-    lay = _Layout(k, d, objective == "likelihood")
+    lay = DecisionLayout(k, d, objective == "likelihood")
     lo, hi = Xs.min(0), Xs.max(0)
     bounds = lay.bounds(lo - _MEAN_BOX * (hi - lo), hi + _MEAN_BOX * (hi - lo))
     args = (lay, Xs, Vs, c, reg_covar, objective)
     res, f0, values = None, np.inf, []
     for _ in range(n_init):  # restarts from independently seeded EM fits; keep the best
         p0 = _init_params(Xs, Vs, k, lay, c, reg_covar, rng, init, sx, sv, goal, bounds)
-        f0_i = float(_objective(p0, *args, want_grad=False))
-        res_i = minimize(_objective, p0, args=args, jac=True, method="L-BFGS-B",
+        f0_i = float(seds_objective(p0, *args, want_grad=False))
+        res_i = minimize(seds_objective, p0, args=args, jac=True, method="L-BFGS-B",
                          bounds=bounds,
                          options={"maxiter": max_iter, "ftol": tol, "gtol": 1e-8, "maxcor": 20})
         values.append(float(res_i.fun))
@@ -660,9 +471,9 @@ def fit_seds(
     p = res.x
     q = lay.unpack(p)
     eye = np.eye(d)
-    As = _A_from(q["M"], q["W"], c)
+    As = stable_A(q["M"], q["W"], c)
     Sxs = q["Lx"] @ np.swapaxes(q["Lx"], -1, -2) + reg_covar * eye
-    log_pi = q["w"] - _logsumexp(q["w"])
+    log_pi = q["w"] - logsumexp(q["w"])
     if objective == "likelihood":
         Scs = q["Lc"] @ np.swapaxes(q["Lc"], -1, -2) + reg_covar * eye
     else:
@@ -690,7 +501,7 @@ def fit_seds(
 
 
 def fit_seds_demos(demos, n_components: int, *, seed, objective: str = "mse", **kwargs):
-    """Fit SEDS to :class:`dsrl_drake.demos.demonstrations.Demonstrations` and return a ``GmrPolicy``.
+    """Fit SEDS to :class:`~dsrl_drake.demos.demonstrations.Demonstrations`; a ``GmrPolicy``.
 
     The goal is ``demos.goal`` (mean final position); the policy's inputs are goal-centred
     (``x - x*``, see ``docs/CONTRACT.md``), so its GMM means are shifted by ``-goal`` in the

@@ -7,6 +7,8 @@ import numpy as np
 from dsrl_drake.core.checks import as_generator
 from dsrl_drake.policies.gmr import GmrPolicy
 
+__all__ = ["random_gmr_policy"]
+
 
 def random_gmr_policy(seed, n_in: int = 2, extra=(), n_stiff: int = 0, K: int = 3,
                       scale: float = 1.0, parameterization: str = "delta") -> GmrPolicy:

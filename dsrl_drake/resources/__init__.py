@@ -23,7 +23,7 @@ RESOURCE_KINDS = ("models", "diagrams", "experiments", "data")
 
 
 def resource_dir(kind: str) -> Path:
-    """The folder of one resource kind (``"models"``, ``"diagrams"``, ``"experiments"``, ``"data"``).
+    """The folder of a resource kind: ``"models"``, ``"diagrams"``, ``"experiments"``, ``"data"``.
 
     Raises
     ------

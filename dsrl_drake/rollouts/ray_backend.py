@@ -2,38 +2,38 @@
 
 The same chunking, retry and reassembly as
 :class:`~dsrl_drake.rollouts.parallel.ProcessPoolBackend` (both are a
-:class:`~dsrl_drake.rollouts.parallel.ChunkedBackend`), so the results are
+:class:`~dsrl_drake.rollouts.chunked.ChunkedBackend`), so the results are
 identical for the same thetas and seeds. Ray is optional
 (``pip install "dsrl-drake[ray]"``) and imported only when a
 :class:`RayBackend` is made.
 
-Each actor holds a :class:`~dsrl_drake.rollouts.parallel.WorkerBackend`; the
+Each actor holds a :class:`~dsrl_drake.rollouts.worker.WorkerBackend`; the
 driver keeps at most one task in flight per actor, so an actor that dies
 (``RayActorError``) can be blamed on exactly the rollouts it was running. A dead
 actor is replaced by a fresh one (which rebuilds the backend). On a cluster,
 every node needs ``dsrl_drake`` (and Drake) importable by the actors' Python --
 install the package on the nodes or pass a ``runtime_env`` through
-``init_kwargs``.
+``init_kwargs``. Code outside the package (e.g. a test's backend factory) is
+found through ``sys_path``: folders each actor puts on its ``sys.path`` before
+building the backend (name such a factory by a ``"module:function"`` string, so
+the spec unpickles before the path is set).
 """
 
 from __future__ import annotations
 
 import os
+import sys
 from collections import deque
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from dsrl_drake.core.checks import check_int
-from dsrl_drake.learning.tasks import TrajectoryBatch
-from dsrl_drake.rollouts.parallel import (
-    BackendSpec,
-    ChunkedBackend,
-    ChunkResult,
-    RolloutStats,
-    WorkerBackend,
-    _Outcome,
-)
+from dsrl_drake.learning.costs import TrajectoryBatch
+from dsrl_drake.rollouts.chunked import ChunkedBackend, Outcome, RolloutStats
+from dsrl_drake.rollouts.spec import BackendSpec
+from dsrl_drake.rollouts.worker import ChunkResult, WorkerBackend
 
 __all__ = ["RayBackend", "import_ray"]
 
@@ -55,15 +55,19 @@ def import_ray():
 class _RayWorker:
     """The actor body: a :class:`WorkerBackend` built once in the actor's process."""
 
-    def __init__(self, spec: BackendSpec) -> None:
+    def __init__(self, spec: BackendSpec, sys_path: Sequence[str] = ()) -> None:
+        for p in reversed(list(sys_path)):
+            if p not in sys.path:
+                sys.path.insert(0, p)
         self.worker = WorkerBackend(spec)
 
     def info(self) -> dict[str, Any]:
         return self.worker.info()
 
-    def run_chunk(self, indices, thetas, seeds) -> ChunkResult:
+    def run_chunk(self, indices, thetas, seeds, situations=None) -> ChunkResult:
         return self.worker.run_chunk(np.asarray(indices), np.asarray(thetas),
-                                     None if seeds is None else np.asarray(seeds))
+                                     None if seeds is None else np.asarray(seeds),
+                                     None if situations is None else np.asarray(situations))
 
     def template(self) -> TrajectoryBatch:
         return self.worker.template()
@@ -92,17 +96,21 @@ class RayBackend(ChunkedBackend):
         fraction lets several backends share a small instance, as the tests do).
     init_kwargs : dict, optional
         Extra ``ray.init`` arguments (e.g. ``runtime_env``, ``object_store_memory``).
+    sys_path : sequence of str
+        Folders each actor prepends to its ``sys.path`` before building the backend
+        (module docstring).
 
     Notes
     -----
     :meth:`close` kills the actors and, if this backend started Ray, shuts it
     down. Failure semantics and :attr:`stats` are those of
-    :class:`~dsrl_drake.rollouts.parallel.ChunkedBackend`.
+    :class:`~dsrl_drake.rollouts.chunked.ChunkedBackend`.
     """
 
     def __init__(self, spec: BackendSpec, address: str | None = None,
                  n_workers: int | None = None, chunk: int | None = None, *,
-                 cpus_per_worker: float = 1.0, init_kwargs: dict[str, Any] | None = None) -> None:
+                 cpus_per_worker: float = 1.0, init_kwargs: dict[str, Any] | None = None,
+                 sys_path: Sequence[str | os.PathLike] = ()) -> None:
         ray = import_ray()
         if not isinstance(spec, BackendSpec):
             raise TypeError(f"spec must be a BackendSpec, got {type(spec).__name__}")
@@ -128,6 +136,7 @@ class RayBackend(ChunkedBackend):
         super().__init__(spec, n_workers, chunk)
         self.address = address
         self.cpus_per_worker = float(cpus_per_worker)
+        self.sys_path = tuple(os.fspath(p) for p in sys_path)
         self._actor_cls = ray.remote(num_cpus=self.cpus_per_worker, max_restarts=0)(_RayWorker)
         self._spec_ref = None
         self._actors: list[Any] = []
@@ -136,7 +145,7 @@ class RayBackend(ChunkedBackend):
     def _new_actor(self):
         if self._spec_ref is None:
             self._spec_ref = self._ray.put(self.spec)
-        return self._actor_cls.remote(self._spec_ref)
+        return self._actor_cls.remote(self._spec_ref, self.sys_path)
 
     def _ensure_actors(self) -> list[Any]:
         if self._closed:
@@ -167,12 +176,13 @@ class RayBackend(ChunkedBackend):
             raise RuntimeError("every rollout failed and no actor could describe the "
                                "backend's output shapes") from exc
 
-    def _execute(self, tasks, thetas, seeds, stats: RolloutStats, *, serial=False):
+    def _execute(self, tasks, thetas, seeds, situations, stats: RolloutStats, *,
+                 serial=False):
         # One task in flight per actor, so a death is always attributable to its task
         # (``serial`` needs nothing more here).
         ray = self._ray
         actors = self._ensure_actors()
-        outcomes: list[_Outcome | None] = [None] * len(tasks)
+        outcomes: list[Outcome | None] = [None] * len(tasks)
         pending = deque(range(len(tasks)))
         idle = deque(range(len(actors)))
         inflight: dict[Any, tuple[int, int]] = {}
@@ -180,8 +190,9 @@ class RayBackend(ChunkedBackend):
             while pending and idle:
                 a, i = idle.popleft(), pending.popleft()
                 idx = tasks[i]
-                ref = actors[a].run_chunk.remote(idx, thetas[idx],
-                                                 None if seeds is None else seeds[idx])
+                ref = actors[a].run_chunk.remote(
+                    idx, thetas[idx], None if seeds is None else seeds[idx],
+                    None if situations is None else situations[idx])
                 inflight[ref] = (i, a)
                 stats.chunks += 1
             (ref,), _ = ray.wait(list(inflight), num_returns=1)
@@ -191,7 +202,7 @@ class RayBackend(ChunkedBackend):
             except ray.exceptions.RayActorError as exc:
                 stats.worker_deaths += 1
                 stats.note(f"Ray actor died running rollouts {tasks[i].tolist()}: {exc}")
-                outcomes[i] = _Outcome("lost", message=str(exc), attributable=True)
+                outcomes[i] = Outcome("lost", message=str(exc), attributable=True)
                 try:
                     ray.kill(actors[a])
                 except Exception:  # already gone
@@ -201,16 +212,16 @@ class RayBackend(ChunkedBackend):
             except ray.exceptions.RayError as exc:  # e.g. a result that would not pickle
                 stats.errors += 1
                 stats.note(f"rollouts {tasks[i].tolist()}: {exc}")
-                outcomes[i] = _Outcome("error", message=str(exc))
+                outcomes[i] = Outcome("error", message=str(exc))
             else:
                 if res.error is not None:
                     if not res.build_failed:
                         stats.errors += 1
                         stats.note(f"rollouts {res.indices.tolist()} (pid {res.pid}):\n"
                                    f"{res.error}")
-                    outcomes[i] = _Outcome("error", result=res, message=res.error)
+                    outcomes[i] = Outcome("error", result=res, message=res.error)
                 else:
-                    outcomes[i] = _Outcome("ok", result=res)
+                    outcomes[i] = Outcome("ok", result=res)
             idle.append(a)
         return outcomes
 

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RunOutcome", "mark_failed", "run_each"]
+__all__ = ["RunOutcome", "mark_failed", "run_each", "situation_indices"]
 
 
 @dataclass
@@ -126,3 +126,29 @@ def mark_failed(tb: Any, keep: Sequence[str] = ()) -> Any:
     for a in arrays + ([tb.policy_states] if tb.policy_states is not None else []):
         a[failed] = np.nan
     return tb
+
+
+def situation_indices(situations: Any, n_rollouts: int, n_situations: int) -> np.ndarray:
+    """The situations each rollout runs in, ``(N, S)`` indices (the backends' ``situations=``).
+
+    Parameters
+    ----------
+    situations : None or int array (N,)
+        None: every rollout in every situation (``S = n_situations``, in order);
+        otherwise rollout ``r`` runs in situation ``situations[r]`` only (``S = 1``).
+    n_rollouts, n_situations : int
+
+    Returns
+    -------
+    int array (N, S)
+    """
+    if situations is None:
+        return np.broadcast_to(np.arange(n_situations), (n_rollouts, n_situations)).copy()
+    idx = np.asarray(situations)
+    if idx.shape != (n_rollouts,) or idx.dtype.kind not in "iu":
+        raise ValueError(f"situations must be {n_rollouts} integer situation indices, got "
+                         f"{situations!r}")
+    if np.any(idx < 0) or np.any(idx >= n_situations):
+        raise ValueError(f"situation indices {idx.tolist()} out of range ({n_situations} "
+                         "situations)")
+    return idx[:, None].astype(int)

@@ -25,9 +25,9 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from dsrl_drake.resources import config_path
 from dsrl_drake.core.checks import check_int
 from dsrl_drake.core.config import ConfigError, load_yaml
+from dsrl_drake.resources import config_path
 
 __all__ = ["DEMO_CONFIG", "DEMO_ROLLOUTS", "DEMO_UPDATES", "demo_digging",
            "demo_digging_config"]
@@ -133,8 +133,8 @@ def demo_digging(out_dir: str | os.PathLike, seed: int = 0, *,
         ``summary.json``, ``learning_curve.png`` (if matplotlib is installed), the
         replay HTML and its JSON.
     """
-    from dsrl_drake.runs.replay import replay_run
     from dsrl_drake.runs.learning import run_learning
+    from dsrl_drake.runs.replay import replay_run
 
     cfg = demo_digging_config(seed, scene=scene, n_updates=n_updates, n_rollouts=n_rollouts,
                               n_beds=n_beds, parallel=parallel, workers=workers)

@@ -16,7 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from dsrl_drake.core.config import load_yaml
-from dsrl_drake.runs.learning import Problem, build_problem, evaluate, jsonable, load_config, train
+from dsrl_drake.core.io import jsonable, write_text
+from dsrl_drake.runs.config import find_config, load_config
+from dsrl_drake.runs.problem import Problem, build_problem, evaluate
+from dsrl_drake.runs.training import train
+
+__all__ = ["ProtocolResult", "merge", "run_protocol", "write_json"]
 
 
 @dataclass
@@ -63,22 +68,28 @@ def run_protocol(config: dict | str | Path, n_runs: int, *, n_updates: int | Non
     Parameters
     ----------
     config : dict or path
-        A run config (see :class:`dsrl_drake.runs.learning.RunConfig`).
+        A run config (see :class:`dsrl_drake.runs.config.RunConfig`): a mapping, a YAML
+        path or the bare name of a shipped config.
     n_runs : int
     n_updates, seed : optional overrides of the config's values.
     overrides : dict, optional
         Nested updates merged into the config (e.g. ``{"pi2": {"update": "pi2"}}``).
     progress : callable(done, total), optional
     """
-    data = load_yaml(config) if not isinstance(config, dict) else json.loads(json.dumps(config))
+    base = None
+    if isinstance(config, dict):
+        data = json.loads(json.dumps(config))
+    else:
+        path = find_config(config)
+        data, base = load_yaml(path), path.parent
     if overrides:
         data = merge(data, overrides)
     if n_updates is not None:
         data["n_updates"] = int(n_updates)
     if seed is not None:
         data["seed"] = int(seed)
-    cfg = load_config(data)
-    problem = build_problem(cfg, Path(config).parent if not isinstance(config, dict) else None)
+    cfg = load_config(data, base=base)
+    problem = build_problem(cfg)
     seeds = [cfg.seed + i for i in range(n_runs)]
     learners = [problem.make_learner(s) for s in seeds]
 
@@ -104,10 +115,7 @@ def merge(base: dict, upd: dict) -> dict:
 
 
 def write_json(path: str | Path, data: dict) -> Path:
-    """Write a JSON summary atomically."""
+    """Write a JSON summary atomically (``indent=1``, no trailing newline), making its folder."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(jsonable(data), indent=1))
-    tmp.replace(path)
-    return path
+    return write_text(path, json.dumps(jsonable(data), indent=1))

@@ -26,13 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from dsrl_drake.resources import resource_dir
-from dsrl_drake.core.config import to_dict
+from dsrl_drake.learning.costs import TrajectoryBatch, ViaPointCost, via_distances
 from dsrl_drake.plants.point_mass import HalfPlaneSpec, nearest_point_on_polyline
-from dsrl_drake.viz.plots import workspace_limits
+from dsrl_drake.resources import resource_dir
+from dsrl_drake.runs.config import load_config
+from dsrl_drake.runs.problem import Problem, build_problem
 from dsrl_drake.runs.protocols import ProtocolResult, run_protocol, write_json
-from dsrl_drake.runs.learning import Problem, build_problem, load_config
-from dsrl_drake.learning.tasks import TrajectoryBatch, ViaPointCost, via_distances
+from dsrl_drake.viz.plots import workspace_limits
 
 __all__ = [
     "CONFIGS",
@@ -55,9 +55,9 @@ _COMPONENT_ORDER = ("total", "via", "goal", "stiffness", "acceleration")
 # ------------------------------------------------------------------------- helpers
 def drake_problem(problem: Problem) -> Problem:
     """The same problem on the Drake backend (same policy, task and scenario)."""
-    data = to_dict(problem.config)
+    data = problem.config.to_data()
     data["backend"] = "drake"
-    return build_problem(load_config(data))
+    return build_problem(load_config(data, base=problem.config.base))
 
 
 def resimulate(problem: Problem, thetas, *, drake: bool = True) -> dict:
@@ -244,7 +244,12 @@ def divergent_field_report(res: ProtocolResult, out: str | os.PathLike, *, drake
     paths : list of Path
         The figures written.
     """
-    from dsrl_drake.viz.stiffness_plots import (plot_field_trajectories, plot_mean_learning_curves, plot_stiffness_maps, plot_stiffness_profile)
+    from dsrl_drake.viz.stiffness_plots import (
+        plot_field_trajectories,
+        plot_mean_learning_curves,
+        plot_stiffness_maps,
+        plot_stiffness_profile,
+    )
 
     out = Path(out)
     p = res.problem
@@ -370,7 +375,12 @@ def random_disturbance_report(results: dict[str, ProtocolResult], out: str | os.
     summary : dict
     paths : list of Path
     """
-    from dsrl_drake.viz.stiffness_plots import (plot_disturbance_trajectories, plot_final_cost_boxplot, plot_mean_learning_curves, plot_stiffness_maps)
+    from dsrl_drake.viz.stiffness_plots import (
+        plot_disturbance_trajectories,
+        plot_final_cost_boxplot,
+        plot_mean_learning_curves,
+        plot_stiffness_maps,
+    )
 
     out = Path(out)
     summary: dict = {"variants": {}}

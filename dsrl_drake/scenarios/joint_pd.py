@@ -53,9 +53,11 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from dsrl_drake.core.checks import as_float_array
-from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.learning.costs import TrajectoryBatch
 from dsrl_drake.policies.dmp import Dmp
 from dsrl_drake.rollouts.base import check_thetas
+from dsrl_drake.rollouts.runner import run_each, situation_indices
+from dsrl_drake.rollouts.spec import BackendSpec
 from dsrl_drake.scenarios.models import IIWA_JOINT_NAMES, models_dir
 from dsrl_drake.systems.dmp import DmpSystem
 from dsrl_drake.systems.variable_gain_pd import VariableGainPdController
@@ -67,6 +69,8 @@ __all__ = [
     "JointPdDiagram",
     "JointPdEnvironment",
     "RobotSpec",
+    "add_robot",
+    "build_joint_pd_backend",
     "build_joint_pd_diagram",
     "critical_xi",
     "make_robot_plant",
@@ -155,7 +159,8 @@ class JointPdConfig:
         return ROBOTS[self.robot]
 
 
-def _add_robot(plant: MultibodyPlant, cfg: JointPdConfig) -> ModelInstanceIndex:
+def add_robot(plant: MultibodyPlant, cfg: JointPdConfig) -> ModelInstanceIndex:
+    """Parse the robot of ``cfg`` into ``plant`` and weld its base to the world."""
     spec = cfg.spec
     path = Path(cfg.model_path) if cfg.model_path is not None else models_dir() / spec.model
     if not path.is_file():
@@ -201,7 +206,7 @@ def make_robot_plant(cfg: JointPdConfig | str = "phantom", time_step: float = 0.
     """A finalized stand-alone plant of the robot (model evaluation: FK, M, gravity)."""
     cfg = JointPdConfig(robot=cfg) if isinstance(cfg, str) else cfg
     plant = MultibodyPlant(time_step)
-    instance = _add_robot(plant, cfg)
+    instance = add_robot(plant, cfg)
     plant.Finalize()
     _check_joints(plant, cfg, instance)
     return plant
@@ -315,7 +320,7 @@ def build_joint_pd_diagram(dmp: Dmp, cfg: JointPdConfig | None = None, *,
     if cfg.discrete_contact_approximation:
         pcfg.discrete_contact_approximation = cfg.discrete_contact_approximation
     plant, _ = AddMultibodyPlant(pcfg, builder)
-    instance = _add_robot(plant, cfg)
+    instance = add_robot(plant, cfg)
     if environment is not None:
         environment.add_models(plant)
     plant.Finalize()
@@ -405,55 +410,59 @@ def simulate_joint_pd(handle: JointPdDiagram, theta: Sequence[float] | None = No
 class DrakeJointPdBackend:
     """Rollouts on the Drake joint-PD diagram (built once, reset per rollout).
 
-    ``run(thetas (N, P), seeds=None)`` returns a :class:`TrajectoryBatch` with ``x (N, 1,
-    T+1, n)`` the measured joint positions, ``velocities`` measured, ``stiffness (N, 1, T,
-    n)`` the applied gains, ``policy_states (N, 1, T, 1)`` the DMP phases (the learner's
-    states) and ``extras = {"ee", "q_d", "qd_d", "tau"}``. A rollout whose theta is
-    non-finite or whose simulation fails is ``failed`` and NaN-filled. Deterministic
-    (``seeds`` are ignored).
+    ``run(thetas (N, P), seeds=None, situations=None)`` returns a :class:`TrajectoryBatch`
+    with ``x (N, 1, T+1, n)`` the measured joint positions, ``velocities`` measured,
+    ``stiffness (N, 1, T, n)`` the applied gains, ``policy_states (N, 1, T, 1)`` the DMP
+    phases (the learner's states) and ``extras = {"ee", "q_d", "qd_d", "tau"}`` (+ the
+    environment's signals). One situation (``situations`` may only pick index 0). A
+    rollout whose theta is non-finite or whose simulation fails (raises, non-finite
+    values) is ``failed`` and NaN-filled (:func:`~dsrl_drake.rollouts.runner.run_each`;
+    why: :attr:`last_reasons`); its phases stay. Deterministic (``seeds`` are ignored).
     """
 
     def __init__(self, dmp: Dmp, cfg: JointPdConfig | None = None, *, meshcat: Any = None,
                  environment: JointPdEnvironment | None = None):
         self.handle = build_joint_pd_diagram(dmp, cfg, meshcat=meshcat,
                                              environment=environment)
+        self.environment = environment
+        self.last_reasons: dict[int, str] = {}
         self.dmp = dmp
         self.cfg = self.handle.cfg
         self.n_params = dmp.n_params
         self.dt = dmp.dt
         self.n_steps = dmp.n_steps
 
-    def run(self, thetas, seeds=None) -> TrajectoryBatch:
+    def run(self, thetas, seeds=None, situations=None) -> TrajectoryBatch:
         thetas = check_thetas(thetas, self.n_params)
         N, T, n = thetas.shape[0], self.n_steps, self.dmp.n_dofs
+        situation_indices(situations, N, 1)  # one situation: validates only
         keys = {"q": (T + 1, n), "qd": (T + 1, n), "q_d": (T + 1, n), "qd_d": (T + 1, n),
                 "gains": (T, n), "tau": (T, n), "ee": (T + 1, 3)}
         h = self.handle
         for k in h.env_signals:
             keys[k] = (T + 1, h.loggers[k].get_input_port().size())
-        out = {k: np.full((N, 1) + s, np.nan) for k, s in keys.items()}
-        failed = np.zeros(N, dtype=bool)
-        for r in range(N):
-            if not np.all(np.isfinite(thetas[r])):
-                failed[r] = True
-                continue
-            try:
-                res = simulate_joint_pd(self.handle, thetas[r])
-            except (ValueError, RuntimeError):
-                failed[r] = True
-                continue
-            if not all(np.all(np.isfinite(v)) for v in res.values()):
-                failed[r] = True
-                continue
-            for k in keys:
-                out[k][r, 0] = res[k]
+        res = run_each(thetas, 1, lambda r, s, theta: simulate_joint_pd(h, theta), keys)
+        self.last_reasons = res.reasons
+        out = res.arrays
         states = np.broadcast_to(self.dmp.learner_states(), (N, 1, T, 1)).copy()
         return TrajectoryBatch(x=out["q"], dt=self.dt, policy_states=states,
                                stiffness=out["gains"], velocities=out["qd"],
                                extras={"ee": out["ee"], "q_d": out["q_d"],
                                        "qd_d": out["qd_d"], "tau": out["tau"],
                                        **{k: out[k] for k in h.env_signals}},
-                               failed=failed)
+                               failed=res.failed)
+
+    def worker_spec(self) -> BackendSpec:
+        """The picklable spec that rebuilds this backend in a worker (no Meshcat)."""
+        return BackendSpec(build_joint_pd_backend,
+                           dict(dmp=self.dmp, cfg=self.cfg, environment=self.environment),
+                           n_params=self.n_params, name=f"joint_pd[{self.cfg.robot}]")
 
     def close(self) -> None:
         pass
+
+
+def build_joint_pd_backend(dmp: Dmp, cfg: JointPdConfig | None = None,
+                           environment: JointPdEnvironment | None = None) -> DrakeJointPdBackend:
+    """Factory of :class:`DrakeJointPdBackend` (for :class:`BackendSpec`: plain, picklable data)."""
+    return DrakeJointPdBackend(dmp, cfg, environment=environment)

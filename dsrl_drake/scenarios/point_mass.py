@@ -40,6 +40,12 @@ theta is the numeric parameter ``policy_system.theta_index``; the start state is
 integrator's discrete state and the plant's ``[q, v]``; the situation (disturbances
 on/off) is the disturbance systems' ``scale`` parameters. Build once, reset per
 rollout (:func:`simulate_point_mass`).
+
+Backends: :class:`DrakePointMassBackend` (the diagram, looped by
+:func:`dsrl_drake.rollouts.runner.run_each`) and its vectorized numpy twin
+:class:`NumpyPointMassBackend`; both fail a rollout the same way (NaN-filled,
+``failed``) and give their picklable spec with ``worker_spec()``
+(:func:`point_mass_spec`, factory :func:`build_point_mass_backend`).
 """
 
 from __future__ import annotations
@@ -58,7 +64,7 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, VectorLogSink
 
 from dsrl_drake.core.checks import as_float_array
-from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.learning.costs import TrajectoryBatch
 from dsrl_drake.plants.point_mass import (
     DivergentFieldSpec,
     HalfPlaneSpec,
@@ -69,7 +75,9 @@ from dsrl_drake.plants.point_mass import (
 )
 from dsrl_drake.policies.gmr import GmrPolicy
 from dsrl_drake.resources import resource_path
-from dsrl_drake.rollouts.base import check_thetas
+from dsrl_drake.rollouts.base import as_gmr_policy, check_kind, check_thetas
+from dsrl_drake.rollouts.runner import mark_failed, run_each, situation_indices
+from dsrl_drake.rollouts.spec import BackendSpec
 from dsrl_drake.systems.disturbances import DivergentForceField, HalfPlaneForce, ViscousDamping
 from dsrl_drake.systems.gmr_policy import GmrPolicySystem
 from dsrl_drake.systems.impedance import VariableImpedanceController
@@ -84,7 +92,9 @@ __all__ = [
     "PointMassConfig",
     "PointMassDiagram",
     "Situation",
+    "build_point_mass_backend",
     "build_point_mass_diagram",
+    "point_mass_spec",
     "simulate_point_mass",
 ]
 
@@ -353,22 +363,9 @@ def simulate_point_mass(handle: PointMassDiagram, theta: Sequence[float] | None,
 
 
 # ------------------------------------------------------------------------ backends
-def _mark_failed(tb: TrajectoryBatch) -> TrajectoryBatch:
-    """Fail rollouts with non-finite values and NaN-fill every failed rollout.
-
-    Both backends end with this, so a failed rollout looks the same in either.
-    """
-    finite = np.ones(tb.x.shape[0], dtype=bool)
-    arrays = [tb.x, tb.velocities, tb.stiffness, *tb.extras.values()]
-    for a in arrays:
-        finite &= np.all(np.isfinite(a.reshape(a.shape[0], -1)), axis=1)
-    tb.failed = tb.failed | ~finite
-    for a in arrays + [tb.policy_states]:
-        a[tb.failed] = np.nan
-    return tb
-
-
 class _PointMassBackendBase:
+    kind = ""
+
     def __init__(self, policy: GmrPolicy, cfg: PointMassConfig | None, starts,
                  situations: Sequence[Situation] | None = None) -> None:
         if not isinstance(policy, GmrPolicy):
@@ -386,6 +383,12 @@ class _PointMassBackendBase:
         self.n_stiffness = cfg.stiffness_size(policy, DIMS)
         self.dt = cfg.dt
         self.n_steps = cfg.n_steps
+
+    def worker_spec(self) -> BackendSpec:
+        """The picklable spec that rebuilds this backend in a worker."""
+        n_sit = self.n_situations // self.starts.shape[0]  # start-major expansion
+        return point_mass_spec(self.policy, self.cfg, self.starts, self.situations[:n_sit],
+                               kind=self.kind)
 
     def close(self) -> None:
         pass
@@ -405,45 +408,43 @@ class DrakePointMassBackend(_PointMassBackendBase):
         The S axis of the result is every start with every situation, start-major
         (:func:`dsrl_drake.plants.point_mass.expand_situations`).
 
-    ``run(thetas (N, P), seeds=None)`` returns a :class:`TrajectoryBatch` with
-    ``x (N, S, n+1, 2)`` measured positions (world = goal-centred frame),
-    ``velocities`` measured, ``policy_states (N, S, n, 2)`` the reference where the
-    policy was evaluated, ``stiffness (N, S, n, n_s)`` applied (clamped),
-    ``extras = {"x_ref", "actuation"}``; a rollout whose theta is non-finite or whose
-    simulation fails (non-finite values) is ``failed`` and NaN-filled.
+    ``run(thetas (N, P), seeds=None, situations=None)`` returns a
+    :class:`TrajectoryBatch` with ``x (N, S, n+1, 2)`` measured positions (world =
+    goal-centred frame), ``velocities`` measured, ``policy_states (N, S, n, 2)`` the
+    reference where the policy was evaluated, ``stiffness (N, S, n, n_s)`` applied
+    (clamped), ``extras = {"x_ref", "actuation"}``. ``situations`` (N,), optional,
+    picks one index into the expanded (start, situation) list per rollout (S = 1).
+    A rollout whose theta is non-finite or whose simulation fails (raises, non-finite
+    values) is ``failed`` and NaN-filled (:func:`~dsrl_drake.rollouts.runner.run_each`;
+    why: :attr:`last_reasons`).
     """
+
+    kind = "drake"
 
     def __init__(self, policy: GmrPolicy, cfg: PointMassConfig | None, starts,
                  situations: Sequence[Situation] | None = None, *, meshcat: Any = None) -> None:
         super().__init__(policy, cfg, starts, situations)
         self.handle = build_point_mass_diagram(policy, self.cfg, meshcat=meshcat)
+        self.last_reasons: dict[int, str] = {}
 
-    def run(self, thetas, seeds=None) -> TrajectoryBatch:
+    def run(self, thetas, seeds=None, situations=None) -> TrajectoryBatch:
         thetas = check_thetas(thetas, self.n_params)
-        N, S, n, d, n_s = thetas.shape[0], self.n_situations, self.n_steps, DIMS, self.n_stiffness
-        x = np.full((N, S, n + 1, d), np.nan)
-        v = np.full_like(x, np.nan)
-        ref = np.full_like(x, np.nan)
-        stiff = np.full((N, S, n, n_s), np.nan)
-        act = np.full((N, S, n, d), np.nan)
-        failed = np.zeros(N, dtype=bool)
-        for r in range(N):
-            if not np.all(np.isfinite(thetas[r])):
-                failed[r] = True
-                continue
-            for s in range(S):
-                try:
-                    out = simulate_point_mass(self.handle, thetas[r], self.x0s[s],
-                                              self.situations[s])
-                except (ValueError, RuntimeError):
-                    failed[r] = True
-                    break
-                x[r, s], v[r, s], ref[r, s] = out["x"], out["v"], out["x_ref"]
-                stiff[r, s], act[r, s] = out["stiffness"], out["actuation"]
-        tb = TrajectoryBatch(x=x, dt=self.dt, policy_states=ref[:, :, :-1], stiffness=stiff,
-                             velocities=v, extras={"x_ref": ref, "actuation": act},
-                             failed=failed)
-        return _mark_failed(tb)
+        idx = situation_indices(situations, thetas.shape[0], self.n_situations)
+        n, d = self.n_steps, DIMS
+
+        def simulate(r: int, s: int, theta) -> dict:
+            k = idx[r, s]
+            return simulate_point_mass(self.handle, theta, self.x0s[k], self.situations[k])
+
+        out = run_each(thetas, idx.shape[1], simulate,
+                       {"x": (n + 1, d), "v": (n + 1, d), "x_ref": (n + 1, d),
+                        "stiffness": (n, self.n_stiffness), "actuation": (n, d)})
+        self.last_reasons = out.reasons
+        a = out.arrays
+        return TrajectoryBatch(x=a["x"], dt=self.dt, policy_states=a["x_ref"][:, :, :-1],
+                               stiffness=a["stiffness"], velocities=a["v"],
+                               extras={"x_ref": a["x_ref"], "actuation": a["actuation"]},
+                               failed=out.failed)
 
 
 class NumpyPointMassBackend(_PointMassBackendBase):
@@ -451,13 +452,82 @@ class NumpyPointMassBackend(_PointMassBackendBase):
 
     Calls :func:`dsrl_drake.plants.point_mass.simulate_impedance` for all rollouts and
     situations at once (same discrete scheme as the Drake plant; equal to round-off).
-    Non-finite thetas are reported ``failed`` (and simulated with zeros).
+    Non-finite thetas are reported ``failed`` (and simulated with zeros); every failed
+    rollout is NaN-filled (:func:`~dsrl_drake.rollouts.runner.mark_failed`).
     """
 
-    def run(self, thetas, seeds=None) -> TrajectoryBatch:
+    kind = "numpy"
+
+    def run(self, thetas, seeds=None, situations=None) -> TrajectoryBatch:
         thetas = check_thetas(thetas, self.n_params)
         bad = ~np.all(np.isfinite(thetas), axis=1)
         safe = np.where(bad[:, None], 0.0, thetas)
-        tb = simulate_impedance(self.policy, safe, self.x0s, self.cfg, self.situations)
+        if situations is None:
+            tb = simulate_impedance(self.policy, safe, self.x0s, self.cfg, self.situations)
+        else:
+            tb = self._run_picked(safe, situation_indices(situations, thetas.shape[0],
+                                                          self.n_situations)[:, 0])
         tb.failed = tb.failed | bad
-        return _mark_failed(tb)
+        return mark_failed(tb)
+
+    def _run_picked(self, thetas: np.ndarray, idx: np.ndarray) -> TrajectoryBatch:
+        """Rollout r in situation ``idx[r]`` only (S = 1): one simulation per situation."""
+        parts = {int(k): simulate_impedance(self.policy, thetas[idx == k], self.x0s[[k]],
+                                            self.cfg, [self.situations[k]])
+                 for k in np.unique(idx)}
+
+        def merged(get):
+            first = get(next(iter(parts.values())))
+            if first is None:
+                return None
+            arr = np.empty((len(idx),) + first.shape[1:], dtype=first.dtype)
+            for k, tb in parts.items():
+                arr[idx == k] = get(tb)
+            return arr
+
+        ref = next(iter(parts.values()))
+        return TrajectoryBatch(
+            x=merged(lambda t: t.x), dt=ref.dt, policy_states=merged(lambda t: t.policy_states),
+            stiffness=merged(lambda t: t.stiffness), velocities=merged(lambda t: t.velocities),
+            extras={k: merged(lambda t, k=k: t.extras[k]) for k in ref.extras},
+            failed=merged(lambda t: np.zeros(t.x.shape[0], bool) if t.failed is None
+                          else np.asarray(t.failed, bool)))
+
+
+# ------------------------------------------------------------------------ specs
+def build_point_mass_backend(policy: Any, cfg: Any = None, starts: Any = None,
+                             situations: Sequence[Any] | None = None, kind: str = "drake"):
+    """Factory of the point-mass backends (Rey Sec. 5), for :class:`BackendSpec`.
+
+    Parameters
+    ----------
+    policy : dict or GmrPolicy
+        ``GmrPolicy.to_arrays()`` (what a spec carries) or the policy itself.
+    cfg : PointMassConfig, optional
+    starts : array (n_starts, 2)
+    situations : sequence of Situation, optional
+    kind : {"drake", "numpy"}
+        :class:`DrakePointMassBackend` or its numpy twin :class:`NumpyPointMassBackend`.
+    """
+    if starts is None:
+        raise ValueError("starts is required")
+    cls = DrakePointMassBackend if check_kind(kind) == "drake" else NumpyPointMassBackend
+    return cls(as_gmr_policy(policy), cfg, starts, situations)
+
+
+def point_mass_spec(policy: Any, cfg: Any = None, starts: Any = None,
+                    situations: Sequence[Any] | None = None, kind: str = "drake") -> BackendSpec:
+    """A :class:`BackendSpec` of the point-mass scenario (same arguments as its backends).
+
+    The policy travels as ``policy.to_arrays()``; ``cfg`` (a frozen
+    :class:`~dsrl_drake.plants.point_mass.PointMassConfig`) and the
+    :class:`~dsrl_drake.plants.point_mass.Situation` list pickle as they are.
+    """
+    pol = as_gmr_policy(policy)
+    if starts is None:
+        raise ValueError("starts is required")
+    kw = dict(policy=pol.to_arrays(), cfg=cfg, starts=np.array(starts, dtype=float),
+              situations=None if situations is None else list(situations),
+              kind=check_kind(kind))
+    return BackendSpec(build_point_mass_backend, kw, n_params=pol.n_params,
+                       name=f"point_mass[{kind}]")

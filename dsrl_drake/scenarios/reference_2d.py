@@ -22,6 +22,15 @@ k updates: ``z_k = z_{k-1} + y(z_{k-1}) dt`` -- the k-th row of
 ``n_steps + 1`` samples ``z_0 .. z_n`` (the update due at ``n_steps dt`` is left
 for a later ``AdvanceTo``). The output logger's sample k is ``y(z_k)``; the first
 ``n_steps`` of them match ``rollout(..., return_outputs=True)``.
+
+Backend
+-------
+:class:`DrakeReferenceBackend` runs each rollout (and each start state) in one
+reused diagram through :func:`dsrl_drake.rollouts.runner.run_each`; it gives the
+same trajectories as :class:`~dsrl_drake.rollouts.numpy_backend.NumpyReferenceBackend`
+(a test checks 1e-9), at the cost of one Python loop over rollouts.
+:func:`build_reference_backend` / :func:`reference_spec` build either from plain
+data (what a pool worker receives).
 """
 
 from __future__ import annotations
@@ -30,15 +39,28 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from dsrl_drake.core.checks import as_float_array, check_int, check_positive
+from dsrl_drake.learning.costs import TrajectoryBatch
+from dsrl_drake.policies.gmr import GmrPolicy
+from dsrl_drake.rollouts.base import (
+    ReferenceBackendBase,
+    as_gmr_policy,
+    check_kind,
+    check_thetas,
+)
+from dsrl_drake.rollouts.numpy_backend import NumpyReferenceBackend
+from dsrl_drake.rollouts.runner import run_each, situation_indices
+from dsrl_drake.rollouts.spec import BackendSpec
 from dsrl_drake.systems.gmr_policy import GmrPolicySystem
 from dsrl_drake.systems.reference_integrator import ReferenceIntegrator
 
-__all__ = ["ReferenceDiagram", "build_reference_diagram", "simulate_reference"]
+__all__ = ["DrakeReferenceBackend", "ReferenceDiagram", "build_reference_backend",
+           "build_reference_diagram", "reference_spec", "simulate_reference"]
 
 
 @dataclass
@@ -200,3 +222,79 @@ def simulate_reference(handle: ReferenceDiagram, x0: Sequence[float], n_steps: i
         return traj
     outs = handle.output_logger.FindLog(handle.context).data().T[:n_steps].copy()
     return traj, outs
+
+
+# ------------------------------------------------------------------------ backends
+class DrakeReferenceBackend(ReferenceBackendBase):
+    """Runs each rollout (and each start state) in one reused Drake diagram.
+
+    Parameters
+    ----------
+    policy : GmrPolicy
+    starts : array (S, n_integrated)
+        Goal-centred start states.
+    dt, n_steps : float, int
+
+    ``run(thetas (N, P), seeds=None, situations=None)`` returns ``x (N, S, n+1,
+    n_integrated)``; ``situations`` (N,) start indices (one start per rollout) or
+    None (every start). A rollout whose theta is not finite, whose simulation raises
+    or whose trajectory is not finite is ``failed`` and NaN-filled; why is kept in
+    :attr:`last_reasons` (rollout index -> reason). Deterministic (``seeds`` ignored).
+    """
+
+    def __init__(self, policy: GmrPolicy, starts, dt: float, n_steps: int):
+        super().__init__(policy, starts, dt, n_steps)
+        self.handle = build_reference_diagram(policy, self.dt, self.starts[0],
+                                              log_outputs=False)
+        self.last_reasons: dict[int, str] = {}
+
+    def run(self, thetas, seeds=None, situations=None) -> TrajectoryBatch:
+        thetas = check_thetas(thetas, self.n_params)
+        idx = situation_indices(situations, thetas.shape[0], self.starts.shape[0])
+
+        def simulate(r: int, s: int, theta) -> dict:
+            return {"x": simulate_reference(self.handle, self.starts[idx[r, s]], self.n_steps,
+                                            theta=theta)}
+
+        out = run_each(thetas, idx.shape[1], simulate,
+                       {"x": (self.n_steps + 1, self.policy.n_integrated)})
+        self.last_reasons = out.reasons
+        return TrajectoryBatch(x=out.arrays["x"], dt=self.dt, failed=out.failed)
+
+    def worker_spec(self) -> BackendSpec:
+        """The picklable spec that rebuilds this backend in a worker."""
+        return reference_spec(self.policy, self.starts, self.dt, self.n_steps, kind="drake")
+
+
+def build_reference_backend(policy: Any, starts: Any, dt: float, n_steps: int,
+                            kind: str = "drake", obstacle: Any = None):
+    """Factory of the kinematic reference backends (Rey Sec. 3-4), for :class:`BackendSpec`.
+
+    Parameters
+    ----------
+    policy : dict or GmrPolicy
+        ``GmrPolicy.to_arrays()`` (what a spec carries) or the policy itself.
+    starts : array (S, n_integrated)
+    dt, n_steps : float, int
+    kind : {"drake", "numpy"}
+        :class:`DrakeReferenceBackend` or
+        :class:`~dsrl_drake.rollouts.numpy_backend.NumpyReferenceBackend`.
+    obstacle : BoxObstacle or BoxWalls, optional
+        Numpy backend only.
+    """
+    policy = as_gmr_policy(policy)
+    if check_kind(kind) == "drake":
+        if obstacle is not None:
+            raise ValueError("the Drake reference backend does not model obstacles")
+        return DrakeReferenceBackend(policy, starts, dt, n_steps)
+    return NumpyReferenceBackend(policy, starts, dt, n_steps, obstacle=obstacle)
+
+
+def reference_spec(policy: Any, starts: Any, dt: float, n_steps: int, kind: str = "drake",
+                   obstacle: Any = None) -> BackendSpec:
+    """A :class:`BackendSpec` of the kinematic reference scenario (Rey Sec. 3-4)."""
+    pol = as_gmr_policy(policy)
+    kw = dict(policy=pol.to_arrays(), starts=np.array(starts, dtype=float), dt=float(dt),
+              n_steps=int(n_steps), kind=check_kind(kind), obstacle=obstacle)
+    return BackendSpec(build_reference_backend, kw, n_params=pol.n_params,
+                       name=f"reference[{kind}]")

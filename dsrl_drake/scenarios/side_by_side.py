@@ -13,7 +13,8 @@ Diagram::
 - :class:`~dsrl_drake.systems.cartesian_impedance.CartesianImpedanceController` on a
   model plant of the same arm (gravity compensated exactly), modal damping, frequencies
   capped for the sampled loop (``time_step = dt``).
-- :class:`ReferenceSource`: a thin adapter over a reference family of
+- :class:`~dsrl_drake.systems.reference_source.ReferenceSource`: a thin adapter over a
+  reference family of
   :mod:`dsrl_drake.plants.comparison` (DMP or GMR, open or closed loop); theta and the goal
   schedule are numeric parameters, the family's state (the GMR reference) discrete
   state updated every ``dt``.
@@ -32,7 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from pydrake.common.value import AbstractValue, Value
+from pydrake.common.value import Value
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
@@ -41,24 +42,19 @@ from pydrake.multibody.plant import (
     MultibodyPlantConfig,
 )
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import (
-    BasicVector,
-    Context,
-    DiagramBuilder,
-    LeafSystem,
-    ValueProducer,
-)
+from pydrake.systems.framework import Context, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from dsrl_drake.core.checks import as_float_array, check_int, check_positive
-from dsrl_drake.learning.tasks import TrajectoryBatch
+from dsrl_drake.core.checks import check_int, check_positive
+from dsrl_drake.learning.costs import TrajectoryBatch
 from dsrl_drake.plants.cartesian import planar_pose
 from dsrl_drake.plants.comparison import Perturbation
 from dsrl_drake.rollouts.base import check_thetas
-from dsrl_drake.scenarios.joint_pd import JointPdConfig, _add_robot, make_robot_plant
+from dsrl_drake.rollouts.runner import run_each
+from dsrl_drake.scenarios.joint_pd import JointPdConfig, add_robot, make_robot_plant
 from dsrl_drake.scenarios.models import NOMINAL_Q
 from dsrl_drake.systems.cartesian_impedance import CartesianImpedanceController
-from dsrl_drake.systems.context import own_context
+from dsrl_drake.systems.reference_source import ReferenceSource
 
 __all__ = ["DrakeIiwaTaskBackend", "IiwaTaskSpec", "ReferenceSource", "build_iiwa_task_diagram",
            "planar_ik", "simulate_iiwa_task"]
@@ -130,102 +126,6 @@ def planar_ik(plant: MultibodyPlant, frame, target_xz, R_target, q_guess) -> np.
     return q.copy()
 
 
-class ReferenceSource(LeafSystem):
-    """A reference family of :mod:`dsrl_drake.plants.comparison` as a Drake system (batch of one).
-
-    Ports: input ``task_state`` (6: ``[x1, x2, phi, x1_dot, x2_dot, phi_dot]``, the
-    controller's output); outputs ``x_ref`` (2), ``v_ref`` (2), ``stiffness`` (1). The
-    outputs of step i come from :meth:`outputs` of the family at the state and
-    measurement of ``t_i = i dt``; the periodic update at ``t_i`` applies
-    ``next_state``. A negative policy stiffness is output as 0 (the controller then
-    applies ``s_min``), the clamp of the point mass. Numeric parameters: ``theta`` (P)
-    and ``goal_offsets`` ((n_steps + 1) d, the goal schedule).
-    """
-
-    def __init__(self, family: Any, n_steps: int) -> None:
-        super().__init__()
-        self.family = family
-        self.dims = d = family.dims
-        self.dt = float(family.dt)
-        self.n_steps = check_int("n_steps", n_steps, minimum=1)
-        self.theta_index = self.DeclareNumericParameter(BasicVector(family.theta0))
-        self.offsets_index = self.DeclareNumericParameter(
-            BasicVector(np.zeros((self.n_steps + 1) * d)))
-        self._n_state = int(family.n_state)
-        if self._n_state:
-            self._state_index = self.DeclareDiscreteState(self._n_state)
-            self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, self._update)
-        self._meas = self.DeclareVectorInputPort("task_state", 6)
-        self._prepared = self.DeclareCacheEntry(
-            description="family.prepare(theta, goal_offsets)",
-            value_producer=ValueProducer(allocate=lambda: AbstractValue.Make({}),
-                                         calc=self._calc_prepared),
-            prerequisites_of_calc={self.all_parameters_ticket()})
-        self._out = self.DeclareCacheEntry(
-            description="family outputs of the current step",
-            value_producer=ValueProducer(allocate=lambda: AbstractValue.Make(()),
-                                         calc=self._calc_out),
-            prerequisites_of_calc={self.all_sources_ticket()})
-        for k, (name, size) in enumerate((("x_ref", d), ("v_ref", d), ("stiffness", 1))):
-            self.DeclareVectorOutputPort(name, size, self._make_calc(k),
-                                         prerequisites_of_calc={self._out.ticket()})
-
-    def set_theta(self, context: Context, theta) -> None:
-        th = as_float_array("theta", theta, ndim=1, shape=(self.family.n_params,))
-        own_context(self, context).get_mutable_numeric_parameter(
-            self.theta_index).SetFromVector(th)
-
-    def set_goal_offsets(self, context: Context, offsets) -> None:
-        off = as_float_array("goal_offsets", offsets, ndim=2,
-                             shape=(self.n_steps + 1, self.dims))
-        own_context(self, context).get_mutable_numeric_parameter(
-            self.offsets_index).SetFromVector(off.ravel())
-
-    def set_initial_state(self, context: Context, x0) -> None:
-        if self._n_state:
-            st = self.family.initial_state(np.asarray(x0, dtype=float)[None])[0]
-            own_context(self, context).get_mutable_discrete_state(
-                self._state_index).SetFromVector(st)
-
-    def _step(self, context: Context) -> int:
-        return int(round(context.get_time() / self.dt))
-
-    def _calc_prepared(self, context: Context, value: AbstractValue) -> None:
-        th = context.get_numeric_parameter(self.theta_index).CopyToVector()
-        off = context.get_numeric_parameter(self.offsets_index).CopyToVector().reshape(
-            self.n_steps + 1, self.dims)
-        value.set_value(self.family.prepare(th[None], off if np.any(off) else None))
-
-    def _state(self, context: Context) -> np.ndarray:
-        if not self._n_state:
-            return np.zeros((1, 0))
-        return context.get_discrete_state(self._state_index).CopyToVector()[None]
-
-    def _calc_out(self, context: Context, value: AbstractValue) -> None:
-        x = self._meas.Eval(context)[: self.dims][None]
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"ReferenceSource: input port 'task_state' is not finite at "
-                             f"time {context.get_time()}: {x}")
-        out = self.family.outputs(self._step(context), self._state(context), x,
-                                  self._prepared.Eval(context))
-        value.set_value(out)
-
-    def _output(self, context: Context, k: int) -> np.ndarray:
-        y = np.asarray(self._out.Eval(context)[k])[0]
-        # a policy stiffness below 0 is applied as 0 (then s_min), as the point mass does
-        return np.maximum(y, 0.0) if k == 2 else y
-
-    def _make_calc(self, k: int):
-        def calc(context: Context, output: BasicVector) -> None:
-            output.SetFromVector(self._output(context, k))
-        return calc
-
-    def _update(self, context: Context, discrete_state) -> None:
-        out = self._out.Eval(context)
-        new = self.family.next_state(self._step(context), self._state(context), out)
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(new[0])
-
-
 @dataclass
 class IiwaTaskDiagram:
     diagram: Any
@@ -265,7 +165,7 @@ def build_iiwa_task_diagram(family: Any, spec: IiwaTaskSpec) -> IiwaTaskDiagram:
 
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=spec.dt), builder)
-    instance = _add_robot(plant, rcfg)
+    instance = add_robot(plant, rcfg)
     plant.Finalize()
     ctrl = builder.AddNamedSystem("controller", CartesianImpedanceController(
         model, flange, gains=gains, q_nominal=q0, R0=R0, time_step=spec.dt))
@@ -366,43 +266,48 @@ def simulate_iiwa_task(h: IiwaTaskDiagram, theta, perturbation: Perturbation | N
 
 class DrakeIiwaTaskBackend:
     """Rollouts of a reference family on the Drake iiwa (same layout as
-    :func:`dsrl_drake.plants.comparison.simulate_point_mass`); ``run(thetas, seeds=None,
-    perturbation=None)``. A rollout whose simulation fails is ``failed`` (NaN)."""
+    :func:`dsrl_drake.plants.comparison.simulate_point_mass`).
+
+    ``run(thetas, seeds=None, situations=None)``: ``situations`` is the
+    :class:`~dsrl_drake.plants.comparison.Perturbation` every rollout of the batch runs
+    under (default: none; the goal schedule, ``extras["goal"]``, is the batch's). A
+    rollout whose theta is not finite or whose simulation fails (raises, non-finite
+    values) is ``failed`` and NaN-filled (:func:`~dsrl_drake.rollouts.runner.run_each`;
+    why: :attr:`last_reasons`). Deterministic (``seeds`` are ignored). No
+    ``worker_spec``: ``extras["goal"]`` has no rollout axis, so its batches cannot be
+    reassembled by the parallel backends.
+    """
 
     def __init__(self, family: Any, spec: IiwaTaskSpec) -> None:
         self.family = family
+        self.spec = spec
         self.handle = build_iiwa_task_diagram(family, spec)
         self.n_params = family.n_params
         self.dt = spec.dt
         self.n_steps = spec.n_steps
+        self.last_reasons: dict[int, str] = {}
 
-    def run(self, thetas, seeds=None, perturbation: Perturbation | None = None
+    def run(self, thetas, seeds=None, situations: Perturbation | None = None
             ) -> TrajectoryBatch:
         th = check_thetas(thetas, self.n_params)
-        N, T = th.shape[0], self.n_steps
-        x = np.full((N, T + 1, 2), np.nan)
-        v = np.full_like(x, np.nan)
-        ref = np.full_like(x, np.nan)
-        s = np.full((N, T, 1), np.nan)
-        failed = np.zeros(N, dtype=bool)
-        offsets = (Perturbation() if perturbation is None else perturbation).goal_offsets(
-            2, self.dt, T)
-        for r in range(N):
-            if not np.all(np.isfinite(th[r])):
-                failed[r] = True
-                continue
-            try:
-                out = simulate_iiwa_task(self.handle, th[r], perturbation)
-            except (ValueError, RuntimeError):
-                failed[r] = True
-                continue
-            x[r], v[r], ref[r], s[r] = out["x"], out["v"], out["x_ref"], out["stiffness"]
-        ls = self.family.learner_states(np.nan_to_num(ref), offsets)
-        return TrajectoryBatch(x=x[:, None], dt=self.dt, policy_states=ls[:, None],
-                               stiffness=s[:, None], velocities=v[:, None],
-                               extras={"x_ref": ref[:, None],
-                                       "goal": self.family.goal + offsets},
-                               failed=failed)
+        T = self.n_steps
+        pert = Perturbation() if situations is None else situations
+        if not isinstance(pert, Perturbation):
+            raise TypeError(f"situations must be a Perturbation (one per batch), got "
+                            f"{type(pert).__name__}")
+        pert.check(2, self.dt, T)  # a bad perturbation is an input error, not a failed rollout
+        offsets = pert.goal_offsets(2, self.dt, T)
+        res = run_each(th, 1, lambda r, s, theta: simulate_iiwa_task(self.handle, theta, pert),
+                       {"x": (T + 1, 2), "v": (T + 1, 2), "x_ref": (T + 1, 2),
+                        "stiffness": (T, 1)})
+        self.last_reasons = res.reasons
+        a = res.arrays
+        ls = self.family.learner_states(np.nan_to_num(a["x_ref"][:, 0]), offsets)
+        return TrajectoryBatch(x=a["x"], dt=self.dt, policy_states=ls[:, None],
+                               stiffness=a["stiffness"], velocities=a["v"],
+                               extras={"x_ref": a["x_ref"], "goal": self.family.goal + offsets},
+                               failed=res.failed)
 
     def close(self) -> None:
         pass
+

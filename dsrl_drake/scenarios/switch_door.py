@@ -15,7 +15,7 @@ past ``psi = 0`` against up to ``tau_b``. :class:`LightSwitchEnvironment` plugs 
 ``[psi, psi_dot]`` as ``extras["switch"]``.
 
 Cost term ``switch_flipped`` (terminal, Buchli: 0 if flipped, else 500):
-:class:`SwitchFlippedCost`.
+:class:`~dsrl_drake.learning.costs.SwitchFlippedCost`.
 
 Door (Buchli Sec. 5.2.2): ``models/door.sdf`` (a 10 kg panel on a vertical hinge) in
 the iiwa's workspace; the hinge's static friction is a regularized Coulomb torque
@@ -23,7 +23,7 @@ the iiwa's workspace; the hinge's static friction is a regularized Coulomb torqu
 whose breakaway torque ``tau_s`` the initial (low) gains cannot exceed;
 :class:`DoorEnvironment` logs ``[psi, psi_dot]`` as ``extras["door"]``. Cost term
 ``door_opening`` (terminal): ``10^4 max(0, psi_max - psi_N)``, psi_max = 0.3 rad
-(:class:`DoorOpeningCost`). The regularization makes the hinge creep at
+(:class:`~dsrl_drake.learning.costs.DoorOpeningCost`). The regularization makes the hinge creep at
 ``omega_s atanh(tau / tau_s)`` under a sub-breakaway torque ``tau`` (explicit friction:
 ``omega_s`` is bounded below by ``tau_s dt / I`` for stability).
 """
@@ -36,75 +36,16 @@ import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from dsrl_drake.learning.tasks import CostTerm, register_term
+from dsrl_drake.plants.fixtures import detent_energy, detent_torque, regularized_coulomb
 from dsrl_drake.scenarios.joint_pd import JointPdEnvironment
 from dsrl_drake.scenarios.models import models_dir
+from dsrl_drake.systems.fixtures import DetentTorque, HingeFriction
 
-__all__ = ["DetentTorque", "DoorConfig", "DoorEnvironment", "DoorOpeningCost",
-           "HingeFriction", "LightSwitchEnvironment", "SwitchConfig", "SwitchFlippedCost",
-           "detent_energy", "detent_torque", "regularized_coulomb"]
-
-
-# ---------------------------------------------------------------- detent (numpy)
-def detent_energy(psi0: float, tau_b: float) -> float:
-    """Barrier height ``E`` (J) of the double well with breakaway torque ``tau_b``."""
-    return float(tau_b) * 3.0 * np.sqrt(3.0) * float(psi0) / 8.0
-
-
-def detent_torque(psi, psi0: float, tau_b: float) -> np.ndarray:
-    """``-dV/dpsi = 4 E x (1 - x^2) / psi0`` with ``x = psi / psi0`` (Nm)."""
-    x = np.asarray(psi, dtype=float) / psi0
-    return 4.0 * detent_energy(psi0, tau_b) * x * (1.0 - x * x) / psi0
-
-
-def regularized_coulomb(omega, tau_static: float, omega_s: float = 0.01) -> np.ndarray:
-    """Regularized Coulomb friction torque ``-tau_s tanh(omega / omega_s)`` (door hinge)."""
-    return -float(tau_static) * np.tanh(np.asarray(omega, dtype=float) / float(omega_s))
-
-
-class DetentTorque(LeafSystem):
-    """Detent torque on one joint as a plant applied-generalized-force vector.
-
-    Input ``state`` (2,): ``[psi, psi_dot]`` of the switch instance; output
-    ``generalized_force`` (nv,): ``detent_torque(psi)`` at velocity index ``v_index``,
-    zero elsewhere (the joint's viscous damping is in the SDF).
-    """
-
-    def __init__(self, nv: int, v_index: int, psi0: float, tau_b: float):
-        super().__init__()
-        self.nv, self.v_index = int(nv), int(v_index)
-        self.psi0, self.tau_b = float(psi0), float(tau_b)
-        self._in = self.DeclareVectorInputPort("state", 2)
-        self.DeclareVectorOutputPort("generalized_force", self.nv, self._calc)
-
-    def _calc(self, context, out: BasicVector) -> None:
-        psi = self._in.Eval(context)[0]
-        f = np.zeros(self.nv)
-        f[self.v_index] = detent_torque(psi, self.psi0, self.tau_b)
-        out.SetFromVector(f)
-
-
-class HingeFriction(LeafSystem):
-    """Regularized Coulomb torque on one joint as an applied-generalized-force vector.
-
-    Input ``state`` (2,) ``[psi, omega]``; output (nv,) with
-    ``regularized_coulomb(omega, tau_s, omega_s)`` at ``v_index``.
-    """
-
-    def __init__(self, nv: int, v_index: int, tau_s: float, omega_s: float):
-        super().__init__()
-        self.nv, self.v_index = int(nv), int(v_index)
-        self.tau_s, self.omega_s = float(tau_s), float(omega_s)
-        self._in = self.DeclareVectorInputPort("state", 2)
-        self.DeclareVectorOutputPort("generalized_force", self.nv, self._calc)
-
-    def _calc(self, context, out: BasicVector) -> None:
-        f = np.zeros(self.nv)
-        f[self.v_index] = regularized_coulomb(self._in.Eval(context)[1], self.tau_s,
-                                              self.omega_s)
-        out.SetFromVector(f)
+__all__ = ["DetentTorque", "DoorConfig", "DoorEnvironment", "HingeFriction",
+           "LightSwitchEnvironment", "SwitchConfig", "detent_energy", "detent_torque",
+           "regularized_coulomb"]
 
 
 # ------------------------------------------------------------- the environment
@@ -214,58 +155,3 @@ class DoorEnvironment(_HingedFixture):
 
     def torque_system(self, nv: int, v_index: int) -> LeafSystem:
         return HingeFriction(nv, v_index, self.cfg.tau_s, self.cfg.omega_s)
-
-
-# ------------------------------------------------------------------ cost term
-@dataclass
-class SwitchFlippedCost(CostTerm):
-    """Buchli Sec. 5.2.1 terminal cost: 0 if the switch was flipped, else ``cost`` (500).
-
-    Flipped: the final switch angle ``extras[signal][..., -1, index] > threshold``
-    (psi past the detent's barrier at 0). A NaN angle (failed rollout) counts as not
-    flipped.
-    """
-
-    cost: float = 500.0
-    threshold: float = 0.0
-    signal: str = "switch"
-    index: int = 0
-    name: str = "switch"
-    kind: str = "terminal"
-
-    def flipped(self, traj) -> np.ndarray:
-        if self.signal not in traj.extras:
-            raise ValueError(f"trajectories have no signal {self.signal!r} (extras: "
-                             f"{sorted(traj.extras)})")
-        psi = np.asarray(traj.extras[self.signal], dtype=float)[..., -1, self.index]
-        with np.errstate(invalid="ignore"):
-            return psi > self.threshold
-
-    def __call__(self, traj):
-        return np.where(self.flipped(traj), 0.0, float(self.cost))
-
-
-@dataclass
-class DoorOpeningCost(CostTerm):
-    """Buchli Sec. 5.2.2 terminal cost ``weight (psi_max - psi_N)`` (10^4, 0.3 rad),
-    clipped at 0 beyond psi_max; a NaN angle (failed rollout) costs ``weight psi_max``."""
-
-    weight: float = 1e4
-    psi_max: float = 0.3
-    signal: str = "door"
-    index: int = 0
-    name: str = "door"
-    kind: str = "terminal"
-
-    def __call__(self, traj):
-        if self.signal not in traj.extras:
-            raise ValueError(f"trajectories have no signal {self.signal!r} (extras: "
-                             f"{sorted(traj.extras)})")
-        psi = np.asarray(traj.extras[self.signal], dtype=float)[..., -1, self.index]
-        psi = np.nan_to_num(psi, nan=0.0)
-        return self.weight * np.maximum(0.0, self.psi_max - psi)
-
-
-register_term("switch_flipped", SwitchFlippedCost)
-register_term("door_opening", DoorOpeningCost)
-

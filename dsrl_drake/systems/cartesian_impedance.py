@@ -328,7 +328,8 @@ class CartesianImpedanceController(LeafSystem):
             self.q_nominal_index).CopyToVector()
 
     def result(self, context: Context) -> ImpedanceResult:
-        """The full :class:`~dsrl_drake.plants.cartesian.ImpedanceResult` at ``context`` (own/root)."""
+        """The full :class:`~dsrl_drake.plants.cartesian.ImpedanceResult` at ``context``
+        (its own or the root Context)."""
         return self._torque_cache.Eval(self._my_context(context))
 
     # ------------------------------------------------------------------- calc

@@ -39,7 +39,11 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from dsrl_drake.core.checks import as_float_array, check_int, check_positive
-from dsrl_drake.plants.point_mass import _half_plane, _nearest_point, _segments_of
+from dsrl_drake.plants.force_fields import (
+    half_plane_force_unchecked,
+    nearest_point_unchecked,
+    polyline_segments,
+)
 from dsrl_drake.systems.context import own_context
 
 __all__ = ["DivergentForceField", "HalfPlaneForce", "ViscousDamping"]
@@ -136,7 +140,7 @@ class DivergentForceField(_Switchable):
         self.path = path.copy()
         self.path.setflags(write=False)
         self.segments = bool(segments)
-        self._seg = _segments_of(self.path)
+        self._seg = polyline_segments(self.path)
         self.gain_index = self.DeclareNumericParameter(BasicVector([gain]))
         self._declare_output()
 
@@ -153,7 +157,7 @@ class DivergentForceField(_Switchable):
         q = self._eval_state(context)[: self.dims]
         gain = context.get_numeric_parameter(self.gain_index).GetAtIndex(0)
         scale = context.get_numeric_parameter(self.scale_index).GetAtIndex(0)
-        p = _nearest_point(q, self.path, self.segments, self._seg)
+        p = nearest_point_unchecked(q, self.path, self.segments, self._seg)
         output.SetFromVector(scale * (gain * (q - p)))
 
 
@@ -200,7 +204,7 @@ class HalfPlaneForce(_Switchable):
         q = self._eval_state(context)[: self.dims]
         force = context.get_numeric_parameter(self.force_index).value()
         scale = context.get_numeric_parameter(self.scale_index).GetAtIndex(0)
-        output.SetFromVector(scale * _half_plane(q, force, self.normal, self.offset))
+        output.SetFromVector(scale * half_plane_force_unchecked(q, force, self.normal, self.offset))
 
 
 class ViscousDamping(_StateForceSystem):

@@ -1,7 +1,7 @@
 """``VariableImpedanceController``: Rey Eq. (33) as a Drake LeafSystem.
 
 A thin adapter over :func:`dsrl_drake.plants.point_mass.impedance_force` (the same
-arithmetic, :func:`dsrl_drake.plants.point_mass._impedance_force`)::
+arithmetic, :func:`dsrl_drake.plants.point_mass.impedance_force_unchecked`)::
 
     s_applied = clamp(s, s_min, s_max)
     u = diag(s_applied) (x_ref - q) + diag(2 sqrt(s_applied m)) (v_ref - v)
@@ -45,7 +45,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from dsrl_drake.core.checks import check_int, check_positive
-from dsrl_drake.plants.point_mass import _check_bounds, _impedance_force
+from dsrl_drake.plants.point_mass import check_stiffness_bounds, impedance_force_unchecked
 from dsrl_drake.systems.context import own_context
 
 __all__ = ["VariableImpedanceController"]
@@ -78,7 +78,7 @@ class VariableImpedanceController(LeafSystem):
         super().__init__()
         mass = check_positive("mass", mass)
         self.dims = check_int("dims", dims, minimum=1)
-        s_min, s_max = _check_bounds(s_min, s_max)
+        s_min, s_max = check_stiffness_bounds(s_min, s_max)
         n_s = self.dims if n_stiffness is None else check_int("n_stiffness", n_stiffness,
                                                               minimum=1)
         if n_s not in (1, self.dims):
@@ -140,7 +140,7 @@ class VariableImpedanceController(LeafSystem):
 
     def set_stiffness_bounds(self, context: Context, s_min: float, s_max: float) -> None:
         """Set the clamp bounds (``0 <= s_min <= s_max``) in ``context`` (own or root)."""
-        s_min, s_max = _check_bounds(s_min, s_max)
+        s_min, s_max = check_stiffness_bounds(s_min, s_max)
         p = own_context(self, context).get_mutable_numeric_parameter(self.params_index)
         p.SetAtIndex(1, s_min)
         p.SetAtIndex(2, s_max)
@@ -161,7 +161,7 @@ class VariableImpedanceController(LeafSystem):
         state = self._state.Eval(context)
         s = self._stiffness.Eval(context)
         m, s_min, s_max = context.get_numeric_parameter(self.params_index).value()
-        u, _ = _impedance_force(x_ref, v_ref, state[:d], state[d:], s, m, s_min, s_max)
+        u, _ = impedance_force_unchecked(x_ref, v_ref, state[:d], state[d:], s, m, s_min, s_max)
         if not np.isfinite(u).all():  # one check on the result; name the culprit if any
             self._raise_non_finite(context, (self._stiffness, self._x_ref, self._v_ref,
                                              self._state))

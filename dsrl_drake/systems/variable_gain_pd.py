@@ -1,6 +1,6 @@
 """``VariableGainPdController``: Buchli Eq. (20) as a Drake LeafSystem.
 
-A thin adapter over :func:`dsrl_drake.policies.dmp.variable_gain_pd_torque`, per joint::
+A thin adapter over :func:`dsrl_drake.plants.joint_pd.variable_gain_pd_torque`, per joint::
 
     K   = clip(K_P, k_min, k_max)                       (Buchli note 3)
     tau = K (q_d - q) + xi sqrt(K) (qd_d - qd) + T_ff,  T_ff = -tau_g(q)
@@ -47,7 +47,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, Context, InputPort, LeafSystem, OutputPort
 
 from dsrl_drake.core.checks import check_int
-from dsrl_drake.policies.dmp import variable_gain_pd_torque
+from dsrl_drake.plants.joint_pd import variable_gain_pd_torque
 from dsrl_drake.systems.context import own_context
 
 __all__ = ["VariableGainPdController"]

@@ -16,7 +16,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Ellipse  # noqa: E402
 
+from dsrl_drake.core.io import write_with  # noqa: E402
 from dsrl_drake.policies.gmr import GmrPolicy, rollout  # noqa: E402
+
+__all__ = ["draw_task", "draw_walls", "gaussian_ellipses", "history_components",
+           "plot_learning_curves", "plot_policy", "plot_run_policy", "save_figure",
+           "streamlines", "workspace_limits"]
 
 
 def gaussian_ellipses(ax, policy: GmrPolicy, dims=(0, 1), n_std: float = 1.0, offset=None,
@@ -113,14 +118,17 @@ def plot_policy(policy: GmrPolicy, demos=None, *, x0=None, dt: float | None = No
 
 
 def save_figure(fig, path: str | os.PathLike) -> Path:
-    """Save a PNG atomically and close the figure."""
+    """Save a PNG (120 dpi) atomically (:func:`dsrl_drake.core.io.write_with`), close the figure.
+
+    Parent directories are created.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     fig.tight_layout()
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -168,7 +176,7 @@ def plot_learning_curves(history: list[dict], path, *, title: str | None = None,
 
 def draw_task(ax, task, offset=None) -> None:
     """Via-points (crossed circles) and goal of a task's terms."""
-    from dsrl_drake.learning.tasks import GoalCost, ViaPointCost, ViaPointSetsCost
+    from dsrl_drake.learning.costs import GoalCost, ViaPointCost, ViaPointSetsCost
 
     markers = ["x", "+"]
     for term in task.terms:
@@ -199,15 +207,15 @@ def plot_run_policy(problem, final_policy, x_initial, x_final, path, *, title=No
     goal = final_policy.goal
     arrays = [np.asarray(x_initial)[..., :2], np.asarray(x_final)[..., :2],
               final_policy.means[:, :2] + goal]
-    sc = problem.config.scenario
-    if sc.obstacle:
-        arrays += [np.array([w.lower, w.upper], float) for w in sc.obstacle]
+    walls = getattr(problem.config.scenario, "obstacle", None)  # reference scenarios only
+    if walls:
+        arrays += [np.array([w.lower, w.upper], float) for w in walls]
     xlim, ylim = workspace_limits(*arrays)
     streamlines(ax, final_policy, xlim, ylim, offset=goal, color="tab:blue", density=1.0)
     gaussian_ellipses(ax, final_policy,
                       offset=np.r_[goal, np.zeros(final_policy.means.shape[1] - 2)])
-    if sc.obstacle:
-        draw_walls(ax, [(w.lower, w.upper) for w in sc.obstacle])
+    if walls:
+        draw_walls(ax, [(w.lower, w.upper) for w in walls])
     for i, tr in enumerate(np.asarray(x_initial)):
         ax.plot(*tr[:, :2].T, color="tab:orange", lw=1.8, label="initial" if i == 0 else None)
     for i, tr in enumerate(np.asarray(x_final)):

@@ -1,7 +1,9 @@
-"""Test-only backends for the parallel backends' failure paths (not public API).
+"""Test-only backends for the parallel backends' failure paths.
 
-They live in the package because spawned pool workers and Ray actors must
-import their factory by name, and ``tests/`` is not a package.
+Spawned pool workers and Ray actors import the factory by name
+(``"support.flaky:build_flaky_backend"``): pool workers inherit the parent's
+``sys.path`` (which holds ``tests/`` under pytest); Ray actors are given it with
+``RayBackend(..., sys_path=[TESTS_DIR])``.
 
 :class:`FlakyBackend` wraps a real backend and misbehaves on sentinel values of
 ``theta[0]`` (checked over the whole chunk before anything runs):
@@ -24,8 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from dsrl_drake.learning.tasks import TrajectoryBatch
-from dsrl_drake.rollouts.parallel import BackendSpec
+from dsrl_drake.learning.costs import TrajectoryBatch
+from dsrl_drake.rollouts.spec import BackendSpec
+
+#: The folder that must be on a worker's ``sys.path`` for ``support.flaky`` to import.
+TESTS_DIR = str(Path(__file__).resolve().parent.parent)
 
 DIE, DIE_ONCE, RAISE, RAISE_ONCE, DIVERGE = 666.0, 444.0, 777.0, 333.0, 555.0
 
@@ -57,7 +62,7 @@ class FlakyBackend:
         os.close(fd)
         return True
 
-    def run(self, thetas, seeds=None) -> TrajectoryBatch:
+    def run(self, thetas, seeds=None, situations=None) -> TrajectoryBatch:
         thetas = np.asarray(thetas, dtype=float)
         first = thetas[:, 0]
         if np.any(first == DIE):
@@ -68,7 +73,7 @@ class FlakyBackend:
             raise RuntimeError("FlakyBackend: theta[0] == RAISE")
         if np.any(first == RAISE_ONCE) and self._first_time("raise_once"):
             raise RuntimeError("FlakyBackend: theta[0] == RAISE_ONCE (first time)")
-        tb = self.inner.run(thetas, seeds)
+        tb = self.inner.run(thetas, seeds, situations)
         tb.x[first == DIVERGE] = np.nan  # a non-finite state the backend did not flag
         if seeds is not None:
             tb.extras["seed_noise"] = np.stack(
@@ -86,7 +91,7 @@ def build_flaky_backend(inner: BackendSpec, once_dir: str | None = None) -> Flak
 
 def flaky_spec(inner: BackendSpec, once_dir: str | os.PathLike | None = None) -> BackendSpec:
     """A spec of :class:`FlakyBackend` around ``inner``."""
-    return BackendSpec(build_flaky_backend,
+    return BackendSpec("support.flaky:build_flaky_backend",
                        dict(inner=inner, once_dir=None if once_dir is None else str(once_dir)),
                        n_params=inner.n_params, name=f"flaky[{inner.name}]")
 

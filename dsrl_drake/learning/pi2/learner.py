@@ -1,0 +1,530 @@
+"""The ask/tell PI² / PI^BB learner (Rey Alg. 1; Buchli Table 1) and its checkpoints.
+
+The learner is backend-agnostic::
+
+    learner = Pi2Learner(theta0, sampler, Pi2Config(...), control_matrix=policy.control_matrix)
+    for _ in range(n_updates):
+        thetas, eps = learner.ask()            # (N_r, P) each
+        result = backend.run(thetas, ...)      # per-step costs, terminal costs, states
+        record = learner.tell(result)          # one history record per update
+
+Seeding: one root seed. The noise of rollout r in update u comes from
+``SeedSequence(seed, spawn_key=(u, r, 0))`` and backends that need randomness get
+``SeedSequence(seed, spawn_key=(u, r, 1))`` from :meth:`Pi2Learner.rollout_seeds`.
+Nothing depends on a generator's running state, so a learner restored with
+:meth:`Pi2Learner.from_state` draws bit-identical noise.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from dsrl_drake.core.checks import as_float_array, check_int
+from dsrl_drake.learning.pi2.config import Pi2Config, exploration_scale
+from dsrl_drake.learning.pi2.control import GmrControlModel, policy_basis_activation
+from dsrl_drake.learning.pi2.projection import metric_inverse, r_vector
+from dsrl_drake.learning.pi2.results import RESERVED, ResultBatch, n_rows, parse_result
+from dsrl_drake.learning.pi2.update import (
+    control_steps,
+    cost_weights,
+    time_averaged_update,
+    weights_entropy,
+)
+
+__all__ = ["STATE_FORMAT", "Pi2Learner"]
+
+#: Format tag of :meth:`Pi2Learner.state`.
+STATE_FORMAT = "dsrl_drake.Pi2Learner/1"
+
+
+def _to_py(v):
+    if isinstance(v, (np.floating, float)):
+        return float(v)
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+class Pi2Learner:
+    """Ask/tell PI² / PI^BB learner (Rey Alg. 1; Buchli Table 1).
+
+    Parameters
+    ----------
+    theta0
+        ``(P,)`` initial parameters (policy parameterization; 0 for ``delta``).
+    sampler
+        A :class:`dsrl_drake.learning.exploration.NoiseSampler`.
+    config
+        :class:`Pi2Config` or a mapping for :meth:`Pi2Config.from_dict`.
+    control_matrix
+        ``x (..., d) -> G (..., n_out, P)``, batched (e.g. ``policy.control_matrix``
+        or :meth:`from_policy`). Required when R != 0 or ``update == "pi2"``.
+    basis_activation
+        ``x (..., d) -> (..., P)`` activation of each parameter's basis function
+        (:func:`policy_basis_activation`); required for ``update == "pi2"``.
+
+    Raises
+    ------
+    ValueError
+        For a sampler with ``requires_convex_update`` (stable exploration)
+        combined with the time-averaged update or with bounds: both break the
+        convex-combination argument of Rey Eq. (28).
+    """
+
+    def __init__(self, theta0, sampler, config: Pi2Config | Mapping | None = None,
+                 control_matrix: Callable | None = None,
+                 basis_activation: Callable | None = None) -> None:
+        if config is None:
+            config = Pi2Config()
+        elif isinstance(config, Mapping):
+            config = Pi2Config.from_dict(config)
+        elif not isinstance(config, Pi2Config):
+            raise TypeError(f"config must be a Pi2Config or a mapping, got "
+                            f"{type(config).__name__}")
+        self.config = config
+        theta0 = as_float_array("theta0", theta0, ndim=1)
+        P = theta0.size
+        if P == 0:
+            raise ValueError("theta0 must not be empty")
+        if not callable(getattr(sampler, "sample", None)):
+            raise TypeError(f"sampler must have a sample(rng, theta, n, scale) method, got "
+                            f"{type(sampler).__name__}")
+        n_s = getattr(sampler, "n_params", None)
+        if n_s is not None and int(n_s) != P:
+            raise ValueError(f"sampler has n_params = {n_s}, theta0 has {P} parameters")
+        if getattr(sampler, "requires_convex_update", False):
+            if config.update != "pibb":
+                raise ValueError(
+                    f"{type(sampler).__name__} (stable exploration) needs the PI^BB update: the "
+                    "time-averaged PI² update is not a convex combination of the sampled "
+                    "parameters and breaks Rey Eq. (28); use update='pibb'")
+            if config.bounds is not None:
+                raise ValueError(
+                    f"{type(sampler).__name__} (stable exploration) cannot be combined with "
+                    "bounds: clipping breaks the convex-combination argument of Rey Eq. (28)")
+        self.sampler = sampler
+        self._r = r_vector(config.R, P)
+        self._rinv = metric_inverse(self._r)
+        self._has_control_cost = bool(np.any(self._r > 0))
+        if self._has_control_cost and control_matrix is None:
+            raise ValueError("control_matrix is required when R != 0 (the learner computes the "
+                             "control cost from G(x_t), Rey Alg. 1 lines 15-17)")
+        if config.update == "pi2":
+            if control_matrix is None:
+                raise ValueError("update='pi2' needs control_matrix (for M_{t,r})")
+            if basis_activation is None:
+                raise ValueError("update='pi2' needs basis_activation (the per-parameter "
+                                 "weights w_{j,t_i} of Buchli Table 1); see "
+                                 "policy_basis_activation")
+        self.control_matrix = control_matrix
+        self.basis_activation = basis_activation
+        lo, hi = np.full(P, -np.inf), np.full(P, np.inf)
+        if config.bounds is not None:
+            for arr, v, side in ((lo, config.bounds[0], "lower"), (hi, config.bounds[1], "upper")):
+                if v is None:
+                    continue
+                v = np.asarray(v, dtype=float)
+                if v.ndim == 1 and v.shape != (P,):
+                    raise ValueError(f"Pi2Config.bounds {side} has {v.size} entries, theta has {P}")
+                arr[:] = v
+            if np.any(lo > hi):
+                raise ValueError("Pi2Config.bounds: lower > upper for parameters "
+                                 f"{np.flatnonzero(lo > hi).tolist()}")
+            if np.any(theta0 < lo) or np.any(theta0 > hi):
+                raise ValueError("theta0 lies outside Pi2Config.bounds at parameters "
+                                 f"{np.flatnonzero((theta0 < lo) | (theta0 > hi)).tolist()}")
+        self._lo, self._hi = lo, hi
+        self._theta0 = theta0.copy()
+        self._theta = theta0.copy()
+        self._update = 0
+        self._history: list[dict[str, Any]] = []
+        self._pending: tuple[np.ndarray, np.ndarray] | None = None
+        self._elite_thetas = np.zeros((0, P))
+        self._elite_batch: ResultBatch | None = None
+        self._components: tuple[str, ...] | None = None
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_policy(cls, policy, sampler, config: Pi2Config | Mapping | None = None
+                    ) -> Pi2Learner:
+        """Learner for a ``GmrPolicy``: theta0 = ``policy.theta``, G from
+        ``policy.control_matrix`` and activations from ``policy.responsibilities``
+        (states may carry extra integrated dimensions beyond ``n_in``)."""
+        return cls(policy.theta, sampler, config, control_matrix=GmrControlModel(policy),
+                   basis_activation=policy_basis_activation(policy))
+
+    # --------------------------------------------------------------------- properties
+    @property
+    def theta(self) -> np.ndarray:
+        """Current parameters ``(P,)`` (a copy)."""
+        return self._theta.copy()
+
+    @property
+    def theta0(self) -> np.ndarray:
+        return self._theta0.copy()
+
+    @property
+    def n_params(self) -> int:
+        return self._theta.size
+
+    @property
+    def update_index(self) -> int:
+        """Number of updates performed so far (the next ask() is update ``update_index``)."""
+        return self._update
+
+    @property
+    def history(self) -> list[dict[str, Any]]:
+        """One flat record per update (see :meth:`tell`)."""
+        return [dict(r) for r in self._history]
+
+    @property
+    def components(self) -> tuple[str, ...] | None:
+        """Cost component names seen so far (immediate, terminal, ``control``, ``total``)."""
+        return self._components
+
+    @property
+    def n_elite_available(self) -> int:
+        return self._elite_thetas.shape[0]
+
+    def exploration_scale(self, update_index: int | None = None) -> float:
+        """alpha (covariance multiplier) of update ``update_index`` (default: the next)."""
+        u = self._update if update_index is None else check_int("update_index", update_index,
+                                                                minimum=0)
+        c = self.config
+        return exploration_scale(u + 1, c.annealing, alpha_floor=c.alpha_floor, gamma=c.gamma)
+
+    # ---------------------------------------------------------------------- ask/tell
+    def _clip(self, theta: np.ndarray) -> np.ndarray:
+        return np.clip(theta, self._lo, self._hi)
+
+    def _noise_seed(self, u: int, r: int) -> np.random.SeedSequence:
+        return np.random.SeedSequence(self.config.seed, spawn_key=(u, r, 0))
+
+    def rollout_seeds(self) -> list[np.random.SeedSequence]:
+        """Per-rollout seeds of the current update for stochastic backends
+        (``SeedSequence(seed, spawn_key=(u, r, 1))``), independent of the noise streams."""
+        u = self._update
+        return [np.random.SeedSequence(self.config.seed, spawn_key=(u, r, 1))
+                for r in range(self.config.n_rollouts)]
+
+    def ask(self) -> tuple[np.ndarray, np.ndarray]:
+        """Parameter vectors to roll out in the current update.
+
+        Returns
+        -------
+        thetas : numpy.ndarray
+            ``(N_r, P)`` ``theta^r = clip(theta + eps^r)`` (Rey Alg. 1 line 13).
+            With ``include_nominal``, row 0 is theta itself.
+        eps : numpy.ndarray
+            ``(N_r, P)`` the effective noise ``theta^r - theta`` (equal to the sampled
+            noise unless clipped), ``eps ~ N(0, alpha Sigma_eps)``.
+
+        Repeated calls before :meth:`tell` return the same batch. Reused elites are
+        not part of it (they are not rolled out again).
+        """
+        if self._pending is None:
+            c = self.config
+            u = self._update
+            alpha = self.exploration_scale()
+            P = self.n_params
+            thetas = np.empty((c.n_rollouts, P))
+            first = 0
+            if c.include_nominal:
+                thetas[0] = self._theta
+                first = 1
+            for r in range(first, c.n_rollouts):
+                rng = np.random.default_rng(self._noise_seed(u, r))
+                e = np.asarray(self.sampler.sample(rng, self._theta.copy(), 1, alpha), float)
+                if e.shape != (1, P):
+                    raise ValueError(f"sampler returned shape {e.shape}, expected (1, {P})")
+                thetas[r] = self._clip(self._theta + e[0])
+            eps = thetas - self._theta
+            if c.include_nominal:
+                eps[0] = 0.0
+            self._pending = (thetas, eps)
+        thetas, eps = self._pending
+        return thetas.copy(), eps.copy()
+
+    # -- cost bookkeeping ---------------------------------------------------------
+    def _control_steps(self, states: np.ndarray | None, eps: np.ndarray, n_steps: int,
+                       n_rows: int) -> np.ndarray:
+        """``Upsilon (N, S, T)`` for all rollouts (Rey Alg. 1 line 16)."""
+        if not self._has_control_cost:
+            S = 1 if states is None else states.shape[1]
+            return np.zeros((n_rows, S, n_steps))
+        if states is None:
+            raise ValueError("result.states is required when R != 0 (control cost from G(x_t))")
+        return control_steps(self.control_matrix, states, eps, self._theta, self._r,
+                             self._rinv)
+
+    def _components_of(self, batch: ResultBatch, control: np.ndarray
+                       ) -> dict[str, np.ndarray]:
+        comp = {k: v.sum(axis=(1, 2)) for k, v in batch.costs.items()}
+        comp.update({k: v.sum(axis=1) for k, v in batch.terminal.items()})
+        comp["control"] = 0.5 * control.sum(axis=(1, 2))
+        comp["total"] = sum(v for k, v in comp.items())
+        return comp
+
+    def noiseless_costs(self, result, theta=None) -> dict[str, np.ndarray]:
+        """Cost components ``{name: (n,)}`` of noiseless rollouts of ``theta``.
+
+        With eps = 0 the control cost is ``1/2 sum_t theta^T R theta`` (Rey Alg. 1
+        line 16) summed over the situations and steps of the result, so states are
+        not needed. ``theta`` defaults to the current one.
+        """
+        th = self._theta if theta is None else as_float_array("theta", theta, ndim=1,
+                                                              shape=(self.n_params,))
+        return self._noiseless_components(result, float(th @ (self._r * th)))
+
+    def _noiseless_components(self, result, quad: float) -> dict[str, np.ndarray]:
+        batch = parse_result(result, n_rows(result), "noiseless")
+        S = max([v.shape[1] for v in batch.costs.values()]
+                + [v.shape[1] for v in batch.terminal.values()]
+                + ([batch.states.shape[1]] if batch.states is not None else []))
+        n = next(iter(list(batch.costs.values()) + list(batch.terminal.values()))).shape[0]
+        return self._components_of(batch, np.full((n, S, batch.n_steps), quad))
+
+    def tell(self, result, noiseless=None) -> dict[str, Any]:
+        """Update theta from the costs of the rollouts of the last :meth:`ask`.
+
+        Steps (Rey Alg. 1 lines 15-24):
+
+        1. Append the reused elites (``n_elite``), eps recomputed as theta^r - theta.
+        2. Control cost ``1/2 sum_t Upsilon_{t,r}``, ``Upsilon = (theta + M_{t,r} eps_r)^T
+           R (theta + M_{t,r} eps_r)``, ``M = R^-1 G^T (G R^-1 G^T)^-1 G`` with G at the
+           visited states (pseudo-inverse where singular).
+        3. ``S_r = terminal + sum_t q_t + control``; weights ``P = softmax(-S/lambda)``
+           (:func:`cost_weights`; non-finite S counted in ``n_failed`` and treated
+           as the worst finite cost; if every S is non-finite the update is skipped).
+        4. ``"pibb"``: ``dtheta = sum_r P_r eps_r``.
+           ``"pi2"`` (Buchli Table 1): per step i the cost-to-go
+           ``S_{i,r} = terminal + sum_{j>=i} q_j + sum_{j>i} Upsilon_j / 2`` (the step's
+           own control cost excluded, Table 1), its own ``lambda_i`` and ``P_{i,r}``,
+           time-averaged with the ``(N - i)`` weights and the basis activations
+           (:func:`~dsrl_drake.learning.pi2.update.time_averaged_update`).
+        5. ``theta <- clip(theta + dtheta)``; keep the best ``n_elite`` finite
+           rollouts (new and reused) for the next update.
+
+        Parameters
+        ----------
+        result
+            :class:`RolloutResult` (or mapping / object) for the ``N_r`` rows of ask().
+        noiseless
+            Optional result of a noiseless rollout of the current theta (before this
+            update); fills the record's ``<component>/noiseless`` fields. With
+            ``include_nominal`` the nominal rollout fills them instead.
+
+        Returns
+        -------
+        dict
+            The history record (flat, JSON/CSV-friendly): ``update`` (0-based),
+            ``alpha``, ``lambda`` (lambda of the whole-trajectory costs; step 0
+            for ``"pi2"``), ``weights_entropy``, ``n_failed``, ``skipped``,
+            ``n_rollouts`` (rows used, elites included), ``n_elite_reused``,
+            ``theta_quad`` (``theta^T R theta`` of the theta this update started
+            from), ``delta_theta_norm``, and for every component (immediate,
+            terminal, ``control``, ``total``): ``<c>/noiseless`` (the rollout of
+            the theta the update started from -- the nominal, or ``noiseless``, or
+            :meth:`attach_noiseless`; NaN otherwise), ``<c>/mean`` and
+            ``<c>/median`` over the N_r rollouts executed in this update (finite
+            values only).
+        """
+        if self._pending is None:
+            raise RuntimeError("tell() called without a pending ask()")
+        thetas_new = self._pending[0]
+        batch = parse_result(result, thetas_new.shape[0])
+        names = tuple(batch.costs) + tuple(batch.terminal) + RESERVED
+        if self._components is not None and names != self._components:
+            raise ValueError(f"result components {names[:-2]} differ from earlier updates' "
+                             f"{self._components[:-2]}")
+        batch_all, thetas_all, n_reuse = self._with_elites(batch, thetas_new)
+        eps_all = thetas_all - self._theta
+        if self.config.include_nominal:
+            eps_all[0] = 0.0
+        ups = self._control_steps(batch_all.states, eps_all, batch_all.n_steps,
+                                  thetas_all.shape[0])
+        comp = self._components_of(batch_all, ups)
+        dtheta, lam, w, n_failed = self._delta(batch_all, ups, eps_all, comp["total"])
+        theta_before = self._theta
+        self._theta = self._clip(theta_before + dtheta)
+        record = self._record(comp, names, thetas_new.shape[0], theta_before, lam, w, n_failed,
+                              n_reuse, noiseless)
+        self._history.append(record)
+        self._components = names
+        self._keep_elites(batch_all, thetas_all, comp["total"])
+        self._update += 1
+        self._pending = None
+        return dict(record)
+
+    def _with_elites(self, batch: ResultBatch, thetas: np.ndarray
+                     ) -> tuple[ResultBatch, np.ndarray, int]:
+        """Step 1: the new rollouts followed by the reused elites."""
+        n_reuse = self.n_elite_available
+        if not n_reuse:
+            return batch, thetas, 0
+        if self._elite_batch.signature() != batch.signature():
+            raise ValueError("elite reuse needs results of identical structure (components, "
+                             "situations, n_steps, states) in every update")
+        return (batch.concat(self._elite_batch),
+                np.concatenate([thetas, self._elite_thetas]), n_reuse)
+
+    def _delta(self, batch: ResultBatch, ups: np.ndarray, eps: np.ndarray, S_tot: np.ndarray):
+        """Steps 3-4: ``(dtheta, lambda, weights, n_failed)``."""
+        c = self.config
+        w, lam, n_failed = cost_weights(S_tot, c.temperature, c.h)
+        if n_failed == S_tot.shape[0]:                        # every rollout failed: skip
+            return np.zeros(self.n_params), lam, w, n_failed
+        if c.update == "pibb":
+            return w @ eps, lam, w, n_failed
+        if batch.states is None:
+            raise ValueError("update='pi2' needs result.states (M_{t,r} and h^k(x_t))")
+        q, term = batch.summed()
+        dtheta, lam, w = time_averaged_update(self.control_matrix, self.basis_activation, q,
+                                              term, ups, batch.states, eps, self._rinv,
+                                              c.temperature, c.h)
+        return dtheta, lam, w, n_failed
+
+    def _record(self, comp, names, n_new: int, theta_before: np.ndarray, lam, w, n_failed,
+                n_reuse: int, noiseless) -> dict[str, Any]:
+        """The history record of the update that started from ``theta_before``."""
+        c = self.config
+        record: dict[str, Any] = {
+            "update": self._update,
+            "alpha": self.exploration_scale(),
+            "lambda": float(lam),
+            "weights_entropy": float(weights_entropy(w)),
+            "n_failed": int(n_failed),
+            "skipped": bool(n_failed == comp["total"].shape[0]),
+            "n_rollouts": int(comp["total"].shape[0]),
+            "n_elite_reused": int(n_reuse),
+            "theta_quad": float(theta_before @ (self._r * theta_before)),
+            "delta_theta_norm": float(np.linalg.norm(self._theta - theta_before)),
+        }
+        nominal = None
+        if c.include_nominal:
+            nominal = {k: float(v[0]) for k, v in comp.items()}
+        elif noiseless is not None:
+            nominal = {k: float(v[0]) for k, v in
+                       self.noiseless_costs(noiseless, theta_before).items()}
+        with np.errstate(all="ignore"):
+            for k in names:
+                vals = comp[k][:n_new]
+                vals = vals[np.isfinite(vals)]
+                record[f"{k}/noiseless"] = math.nan if nominal is None else nominal[k]
+                record[f"{k}/mean"] = float(vals.mean()) if vals.size else math.nan
+                record[f"{k}/median"] = float(np.median(vals)) if vals.size else math.nan
+        return record
+
+    def _keep_elites(self, batch: ResultBatch, thetas: np.ndarray, S_tot: np.ndarray) -> None:
+        """Step 5: the best ``n_elite`` finite rollouts, for the next update."""
+        if self.config.n_elite:
+            finite = np.flatnonzero(np.isfinite(S_tot))
+            order = finite[np.argsort(S_tot[finite], kind="stable")][: self.config.n_elite]
+            self._elite_thetas = thetas[order].copy()
+            self._elite_batch = batch.take(order)
+
+    def attach_noiseless(self, result, update: int = -1) -> dict[str, Any]:
+        """Fill ``<c>/noiseless`` of history record ``update`` from a noiseless rollout.
+
+        The rollout must be of the theta that update started from (the learner's
+        ``theta`` before that ``tell``: ``theta0`` for update 0, the result of
+        update u-1 for update u); its control cost uses the record's
+        ``theta_quad``. Returns the updated record.
+        """
+        if not self._history:
+            raise ValueError("no history record to attach a noiseless evaluation to")
+        rec = self._history[update]
+        comp = self._noiseless_components(result, float(rec["theta_quad"]))
+        for k, v in comp.items():
+            key = f"{k}/noiseless"
+            if key not in rec:
+                raise ValueError(f"noiseless component {k!r} is not in the record (components "
+                                 f"{self._components})")
+            rec[key] = float(v[0])
+        return dict(rec)
+
+    # ----------------------------------------------------------------- checkpoints
+    def state(self) -> dict[str, Any]:
+        """Checkpoint as a flat dict of numpy arrays and plain values (npz/JSON-able).
+
+        ``np.savez(path, **learner.state())`` then ``np.load(path, allow_pickle=False)``
+        round-trips; so does JSON after ``.tolist()`` of the arrays. The pending
+        ask is not saved: it is re-drawn identically from (seed, update).
+        """
+        st: dict[str, Any] = {
+            "format": STATE_FORMAT,
+            "config_json": json.dumps(self.config.to_dict()),
+            "theta": self._theta.copy(),
+            "theta0": self._theta0.copy(),
+            "update": int(self._update),
+            "history_json": json.dumps([{k: _to_py(v) for k, v in r.items()}
+                                        for r in self._history]),
+            "components_json": json.dumps(None if self._components is None
+                                          else list(self._components)),
+            "elite_thetas": self._elite_thetas.copy(),
+        }
+        eb = self._elite_batch
+        if eb is not None and self._elite_thetas.shape[0]:
+            st["elite_cost_names_json"] = json.dumps(list(eb.costs))
+            st["elite_terminal_names_json"] = json.dumps(list(eb.terminal))
+            st["elite_n_steps"] = int(eb.n_steps)
+            for i, v in enumerate(eb.costs.values()):
+                st[f"elite_cost_{i}"] = v.copy()
+            for i, v in enumerate(eb.terminal.values()):
+                st[f"elite_terminal_{i}"] = v.copy()
+            if eb.states is not None:
+                st["elite_states"] = eb.states.copy()
+        return st
+
+    @classmethod
+    def from_state(cls, state: Mapping[str, Any], sampler,
+                   control_matrix: Callable | None = None,
+                   basis_activation: Callable | None = None) -> Pi2Learner:
+        """Restore a learner written by :meth:`state` (dict or loaded ``.npz``)."""
+
+        def get(key, default=None):
+            if key not in state:
+                if default is not None:
+                    return default
+                raise ValueError(f"learner state is missing {key!r}")
+            v = state[key]
+            if isinstance(v, np.ndarray) and v.ndim == 0:
+                v = v.item()
+            return v
+
+        fmt = str(get("format"))
+        if fmt != STATE_FORMAT:
+            raise ValueError(f"not a Pi2Learner state (format {fmt!r}, expected "
+                             f"{STATE_FORMAT!r})")
+        config = Pi2Config.from_dict(json.loads(str(get("config_json"))))
+        obj = cls(np.asarray(state["theta0"], dtype=float), sampler, config,
+                  control_matrix=control_matrix, basis_activation=basis_activation)
+        obj._theta = np.array(state["theta"], dtype=float)
+        obj._update = int(get("update"))
+        obj._history = [dict(r) for r in json.loads(str(get("history_json")))]
+        comps = json.loads(str(get("components_json")))
+        obj._components = None if comps is None else tuple(comps)
+        elite = np.array(state["elite_thetas"], dtype=float).reshape(-1, obj.n_params)
+        obj._elite_thetas = elite
+        if elite.shape[0]:
+            cn = json.loads(str(get("elite_cost_names_json")))
+            tn = json.loads(str(get("elite_terminal_names_json")))
+            costs = {k: np.array(state[f"elite_cost_{i}"], dtype=float) for i, k in enumerate(cn)}
+            term = {k: np.array(state[f"elite_terminal_{i}"], dtype=float)
+                    for i, k in enumerate(tn)}
+            states = (np.array(state["elite_states"], dtype=float) if "elite_states" in state
+                      else None)
+            obj._elite_batch = ResultBatch(costs, term, states, int(get("elite_n_steps")))
+        return obj
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (f"Pi2Learner(P={self.n_params}, update={c.update!r}, n_rollouts={c.n_rollouts}, "
+                f"updates_done={self._update})")

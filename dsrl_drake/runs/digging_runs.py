@@ -1,0 +1,87 @@
+"""Digging learning runs (Rey Sec. 6): evaluation on every bed and the run's finalize step."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from dsrl_drake.learning.costs import TrajectoryBatch
+from dsrl_drake.learning.pi2 import Pi2Learner
+from dsrl_drake.runs.config import RunConfig
+from dsrl_drake.runs.rundir import RunDir
+
+__all__ = ["digging_config", "evaluate_on_beds", "finalize_digging_run"]
+
+
+def digging_config(cfg: RunConfig, base: Any = None):
+    """The :class:`~dsrl_drake.scenarios.digging.DiggingConfig` of a ``type: digging`` run.
+
+    Loaded (and validated) once, by :func:`dsrl_drake.runs.config.load_config`; ``base``
+    is accepted for compatibility and unused (the config's own folder was used).
+    """
+    if cfg.scenario.type != "digging":
+        raise ValueError(f"not a digging run (scenario.type {cfg.scenario.type!r})")
+    return cfg.scenario.scene
+
+
+def evaluate_on_beds(problem: Any, thetas: np.ndarray) -> tuple[TrajectoryBatch, dict]:
+    """Digging: every theta on every bed (rollout seeds 0..n_beds-1 select the beds).
+
+    Returns the batch (``n_thetas * n_beds`` rollouts, theta-major) and the cost
+    components ``(n_thetas, n_beds)`` (failed rollouts: NaN).
+    """
+    thetas = np.atleast_2d(thetas)
+    n_beds = len(digging_config(problem.config).beds)
+    rep = np.repeat(thetas, n_beds, axis=0)
+    seeds = np.tile(np.arange(n_beds), thetas.shape[0])
+    tb = problem.backend.run(rep, seeds)
+    totals = problem.task.cost(tb).totals()
+    out = {}
+    for k, v in totals.items():
+        v = np.asarray(v, float).copy()
+        if tb.failed is not None:
+            v[tb.failed] = np.nan
+        out[k] = v.reshape(thetas.shape[0], n_beds)
+    term = next((t for t in problem.task.terms if hasattr(t, "payload")), None)
+    out["payload"] = None if term is None else \
+        np.asarray(term.payload(tb), float).reshape(thetas.shape[0], n_beds)
+    return tb, out
+
+
+def finalize_digging_run(rundir: RunDir, problem: Any, learner: Pi2Learner,
+                         history: list[dict]) -> dict:
+    """Digging: initial and final policy evaluated on every bed; summary and figures."""
+    thetas = np.stack([problem.policy.theta, learner.theta])
+    tb, comp = evaluate_on_beds(problem, thetas)
+    payload = comp.pop("payload")
+    total = sum(comp.values())
+    n_beds = total.shape[1]
+    stiff = tb.stiffness[..., 0].reshape(2, n_beds, -1)
+    rundir.write_evaluation(thetas=thetas, total=total, payload=np.asarray(payload, float),
+                            **{f"cost_{k}": v for k, v in comp.items()},
+                            x=tb.x.reshape(2, n_beds, *tb.x.shape[2:]), stiffness=stiff)
+
+    def row(i):
+        return {"total": float(np.nanmean(total[i])), "total_std": float(np.nanstd(total[i])),
+                "per_bed": total[i].tolist(),
+                "components": {k: float(np.nanmean(v[i])) for k, v in comp.items()},
+                "payload": float(np.nanmean(payload[i])), "payload_per_bed":
+                payload[i].tolist(), "mean_stiffness": float(np.nanmean(stiff[i]))}
+
+    summary = dict(name=problem.config.name, n_updates=problem.config.n_updates,
+                   seed=problem.config.seed, n_beds=int(n_beds),
+                   initial=row(0), final=row(1),
+                   initial_total=row(0)["total"], final_total=row(1)["total"],
+                   n_failed=int(sum(r.get("n_failed", 0) for r in history)),
+                   n_backend_failed=int(sum(r.get("n_backend_failed", 0) for r in history)),
+                   units="m")
+    rundir.write_summary(summary)
+    try:
+        from dsrl_drake.viz.plots import plot_learning_curves
+
+        plot_learning_curves(history, rundir.figure("learning_curve"),
+                             title=problem.config.name)
+    except ImportError:
+        pass
+    return summary
