@@ -13,8 +13,7 @@ import pydrake; the Drake names import it when first used.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from dsrl_drake.core.lazy import lazy_exports
 
 __version__ = "0.2.0.dev0"
 
@@ -46,15 +45,4 @@ for _module, _names in {
 
 __all__ = ["__version__", *sorted(_API)]
 
-
-def __getattr__(name: str) -> Any:
-    module = _API.get(name)
-    if module is None:
-        raise AttributeError(f"module 'dsrl_drake' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_API))
+__getattr__, __dir__ = lazy_exports(globals(), _API)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, make_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +73,44 @@ def environment_problem(cfg, dmp: Dmp, environment) -> DmpProblem:
     e = cfg.exploration
     var = dmp.exploration_variances(e.traj_std, np.sqrt(e.gain_var) * e.gain_unit_scale)
     return DmpProblem(dmp, task, backend, var, dmp_pi2_config(dmp, **cfg.pi2))
+
+
+def environment_config(cls_name: str, section: str, n_updates: int, snapshots: list[int],
+                       module: str) -> type:
+    """The config dataclass of an experiment with a fixture environment (switch, door).
+
+    Fields, in this order: ``name``, ``robot``, ``<section>`` (the environment's config
+    mapping, e.g. ``door``), ``dmp`` (:class:`DmpSpec`), ``task``, ``exploration``
+    (:class:`PaperVariances`), ``pi2``, ``n_updates`` and ``snapshots`` (with the given
+    defaults). ``module``: the defining script's ``__name__``.
+    """
+    snaps = [int(u) for u in snapshots]
+    cls = make_dataclass(cls_name, [
+        ("name", str), ("robot", dict), (section, dict), ("dmp", DmpSpec), ("task", dict),
+        ("exploration", PaperVariances, field(default_factory=PaperVariances)),
+        ("pi2", dict, field(default_factory=dict)),
+        ("n_updates", int, field(default=int(n_updates))),
+        ("snapshots", list[int], field(default_factory=lambda: list(snaps)))])
+    cls.__module__ = module
+    return cls
+
+
+def environment_build(cfg, section: str, environment_type) -> DmpProblem:
+    """The problem of an environment experiment: ``environment_type`` (e.g.
+    :class:`~dsrl_drake.scenarios.switch_door.DoorEnvironment`) built from
+    ``cfg.<section>`` read as its ``config_type``."""
+    env_cfg = from_dict(environment_type.config_type, getattr(cfg, section), f"config.{section}")
+    return environment_problem(cfg, make_dmp(cfg.dmp), environment_type(env_cfg))
+
+
+def load_config(cls: type, path: str | Path):
+    """An experiment config of dataclass ``cls`` from a YAML file."""
+    return from_dict(cls, load_yaml(path), "config")
+
+
+def first_term(task: Task, term_type: type):
+    """The first term of ``task`` of type ``term_type``."""
+    return next(t for t in task.terms if isinstance(t, term_type))
 
 
 @dataclass

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import matplotlib
@@ -20,50 +19,40 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from _buchli import (  # noqa: E402
-    DmpSpec,
-    PaperVariances,
     _stats,
     _take,
-    environment_problem,
-    make_dmp,
+    environment_build,
+    environment_config,
+    first_term,
+    load_config,
     train_runs,
 )
 from _cli import CONFIGS, Progress, parser  # noqa: E402
 
-from dsrl_drake.core.config import from_dict, load_yaml, to_dict  # noqa: E402
+from dsrl_drake.core.config import to_dict  # noqa: E402
 from dsrl_drake.core.io import jsonable  # noqa: E402
 from dsrl_drake.learning.costs import DoorOpeningCost, Task  # noqa: E402
 from dsrl_drake.learning.dmp import DmpProblem  # noqa: E402
 from dsrl_drake.runs.protocols import write_json  # noqa: E402
-from dsrl_drake.scenarios.switch_door import DoorConfig, DoorEnvironment  # noqa: E402
+from dsrl_drake.scenarios.switch_door import DoorEnvironment  # noqa: E402
 
 CONFIG = CONFIGS / "buchli_door.yaml"
 
 
-@dataclass
-class DoorExperimentConfig:
-    name: str
-    robot: dict
-    door: dict
-    dmp: DmpSpec
-    task: dict
-    exploration: PaperVariances = field(default_factory=PaperVariances)
-    pi2: dict = field(default_factory=dict)
-    n_updates: int = 100
-    snapshots: list[int] = field(default_factory=lambda: [0, 6, 100])
+DoorExperimentConfig = environment_config("DoorExperimentConfig", "door", n_updates=100,
+                                          snapshots=[0, 6, 100], module=__name__)
 
 
 def load(path) -> DoorExperimentConfig:
-    return from_dict(DoorExperimentConfig, load_yaml(path), "config")
+    return load_config(DoorExperimentConfig, path)
 
 
 def build(cfg: DoorExperimentConfig) -> DmpProblem:
-    env = DoorEnvironment(from_dict(DoorConfig, cfg.door, "config.door"))
-    return environment_problem(cfg, make_dmp(cfg.dmp), env)
+    return environment_build(cfg, "door", DoorEnvironment)
 
 
 def door_term(task: Task) -> DoorOpeningCost:
-    return next(t for t in task.terms if isinstance(t, DoorOpeningCost))
+    return first_term(task, DoorOpeningCost)
 
 
 def run(cfg: DoorExperimentConfig, n_runs: int, seed: int, n_updates: int | None = None,
@@ -85,7 +74,7 @@ def run(cfg: DoorExperimentConfig, n_runs: int, seed: int, n_updates: int | None
     curves = {k: np.concatenate([hist[k], cs[k][:, -1:]], axis=1) for k in cs if k in hist}
     return dict(cfg=cfg, problem=problem, seeds=seeds, histories=histories, thetas=th,
                 curves=curves, snaps=snaps, snap_costs=cs, psi_N=psi,
-                snapshots={u: _take(tb, np.arange(R) * len(snaps) + i)
+                                          snapshots={u: _take(tb, np.arange(R) * len(snaps) + i)
                            for i, u in enumerate(snaps)},
                 wall_time=time.perf_counter() - t0)
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import matplotlib
@@ -21,50 +20,40 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from _buchli import (  # noqa: E402
-    DmpSpec,
-    PaperVariances,
     _stats,
     _take,
-    environment_problem,
-    make_dmp,
+    environment_build,
+    environment_config,
+    first_term,
+    load_config,
     train_runs,
 )
 from _cli import CONFIGS, Progress, parser  # noqa: E402
 
-from dsrl_drake.core.config import from_dict, load_yaml, to_dict  # noqa: E402
+from dsrl_drake.core.config import to_dict  # noqa: E402
 from dsrl_drake.core.io import jsonable  # noqa: E402
 from dsrl_drake.learning.costs import SwitchFlippedCost, Task  # noqa: E402
 from dsrl_drake.learning.dmp import DmpProblem  # noqa: E402
 from dsrl_drake.runs.protocols import write_json  # noqa: E402
-from dsrl_drake.scenarios.switch_door import LightSwitchEnvironment, SwitchConfig  # noqa: E402
+from dsrl_drake.scenarios.switch_door import LightSwitchEnvironment  # noqa: E402
 
 CONFIG = CONFIGS / "buchli_switch.yaml"
 
 
-@dataclass
-class SwitchExperimentConfig:
-    name: str
-    robot: dict
-    switch: dict
-    dmp: DmpSpec
-    task: dict
-    exploration: PaperVariances = field(default_factory=PaperVariances)
-    pi2: dict = field(default_factory=dict)
-    n_updates: int = 50
-    snapshots: list[int] = field(default_factory=lambda: [0, 4, 30])
+SwitchExperimentConfig = environment_config("SwitchExperimentConfig", "switch", n_updates=50,
+                                            snapshots=[0, 4, 30], module=__name__)
 
 
 def load(path) -> SwitchExperimentConfig:
-    return from_dict(SwitchExperimentConfig, load_yaml(path), "config")
+    return load_config(SwitchExperimentConfig, path)
 
 
 def build(cfg: SwitchExperimentConfig) -> DmpProblem:
-    env = LightSwitchEnvironment(from_dict(SwitchConfig, cfg.switch, "config.switch"))
-    return environment_problem(cfg, make_dmp(cfg.dmp), env)
+    return environment_build(cfg, "switch", LightSwitchEnvironment)
 
 
 def switch_term(task: Task) -> SwitchFlippedCost:
-    return next(t for t in task.terms if isinstance(t, SwitchFlippedCost))
+    return first_term(task, SwitchFlippedCost)
 
 
 def run(cfg: SwitchExperimentConfig, n_runs: int, seed: int, n_updates: int | None = None,
@@ -85,7 +74,7 @@ def run(cfg: SwitchExperimentConfig, n_runs: int, seed: int, n_updates: int | No
     rows = {u: np.arange(R) * (U + 1) + u for u in snaps}
     return dict(cfg=cfg, problem=problem, seeds=seeds, histories=histories, thetas=th,
                 curves=curves, flipped=flipped, psi_N=psi_N, snaps=snaps,
-                snapshots={u: _take(tb, r) for u, r in rows.items()},
+                                            snapshots={u: _take(tb, r) for u, r in rows.items()},
                 wall_time=time.perf_counter() - t0)
 
 

@@ -30,10 +30,8 @@ VARIANTS = {
 
 def main(argv: list[str] | None = None) -> dict:
     """Run both protocols, draw the figures, write and return the summary."""
-    ap = parser(__doc__.splitlines()[0], runs=20, updates=None, out="runs/fig12_14")
-    ap.add_argument("--numpy-figures", action="store_true",
-                    help="draw the figures from the numpy rollouts (skip the Drake re-simulation)")
-    args = ap.parse_args(argv)
+    args = parser(__doc__.splitlines()[0], runs=20, updates=None, out="runs/fig12_14",
+                  numpy_figures=True).parse_args(argv)
     out = Path(args.out)
     results, times = {}, {}
     t0 = time.perf_counter()

@@ -24,10 +24,8 @@ CONFIG = CONFIGS / "fig9_11_divergent_field.yaml"
 
 def main(argv: list[str] | None = None) -> dict:
     """Run the protocol, draw the figures, write and return the summary."""
-    ap = parser(__doc__.splitlines()[0], runs=20, updates=None, out="runs/fig9_11")
-    ap.add_argument("--numpy-figures", action="store_true",
-                    help="draw the figures from the numpy rollouts (skip the Drake re-simulation)")
-    args = ap.parse_args(argv)
+    args = parser(__doc__.splitlines()[0], runs=20, updates=None, out="runs/fig9_11",
+                  numpy_figures=True).parse_args(argv)
     out = Path(args.out)
     t0 = time.perf_counter()
     res = run_protocol(CONFIG, args.runs, n_updates=args.updates, seed=args.seed,

@@ -1,31 +1,20 @@
 """Door (Buchli Sec. 5.2.2): model, hinge friction, contact opening, cost term, experiment."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant
+from support.experiments import load_experiment
+from support.models import welded_model
 
 from dsrl_drake.learning.costs import DoorOpeningCost, Task, TrajectoryBatch
 from dsrl_drake.plants.fixtures import regularized_coulomb
-from dsrl_drake.scenarios.models import models_dir
 from dsrl_drake.systems.fixtures import HingeFriction
-
-EXP = Path(__file__).resolve().parents[1] / "experiments"
 
 
 @pytest.fixture(scope="module")
 def exp():
-    sys.path.insert(0, str(EXP))
-    spec = importlib.util.spec_from_file_location("buchli_door", EXP / "buchli_door.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["buchli_door"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_experiment("buchli_door", keep_path=True)
 
 
 @pytest.fixture(scope="module")
@@ -34,11 +23,7 @@ def problem(exp):
 
 
 def test_door_model_parses():
-    plant = MultibodyPlant(0.002)
-    (inst,) = Parser(plant).AddModels(str(models_dir() / "door.sdf"))
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("door_frame", inst))
-    plant.Finalize()
-    j = plant.GetJointByName("hinge", inst)
+    plant, j = welded_model("door.sdf", "door_frame", "hinge")
     assert plant.num_positions() == 1 and plant.num_actuators() == 0
     np.testing.assert_allclose([j.position_lower_limits()[0], j.position_upper_limits()[0]],
                                [0.0, 0.6])

@@ -1,24 +1,13 @@
 """Smoke runs of the Rey Sec. 3-4 experiment scripts (--runs 1 --updates 2)."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
-
-EXP = Path(__file__).resolve().parents[1] / "experiments"
+from support.experiments import EXP, load_experiment
 
 
 def load(name):
-    sys.path.insert(0, str(EXP))
-    try:
-        spec = importlib.util.spec_from_file_location(name, EXP / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        return mod
-    finally:
-        sys.path.remove(str(EXP))
+    return load_experiment(name)
 
 
 @pytest.mark.parametrize("name, extra, files", [

@@ -1,12 +1,10 @@
 """Joint-PD scenario: DMP -> VariableGainPdController -> MultibodyPlant (Phantom, iiwa)."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from support.experiments import load_experiment
 
 from dsrl_drake.learning.costs import GainCost, Task, TimedViaPointCost
 from dsrl_drake.learning.dmp import DmpProblem, dmp_pi2_config
@@ -23,7 +21,6 @@ from dsrl_drake.scenarios.joint_pd import (
 
 Q0 = [0.0, 0.3, 2.0]
 G = [-0.6, 0.8, 1.4]
-EXP = Path(__file__).resolve().parents[1] / "experiments"
 
 
 @pytest.fixture(scope="module")
@@ -169,14 +166,7 @@ def test_pi2_on_the_drake_arm_reduces_the_via_cost(phantom):
 
 
 def _load(name):
-    sys.path.insert(0, str(EXP))
-    try:
-        spec = importlib.util.spec_from_file_location(name, EXP / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        return mod
-    finally:
-        sys.path.remove(str(EXP))
+    return load_experiment(name)
 
 
 @pytest.mark.parametrize("name, files", [

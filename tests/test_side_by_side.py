@@ -1,13 +1,11 @@
 """Side-by-side comparison (issue 6, item 5): the numpy core, the Drake iiwa adapter,
 the experiment's smoke config and its config errors."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from support.experiments import load_experiment
 
 from dsrl_drake.core.config import ConfigError, load_yaml
 from dsrl_drake.learning.costs import Task
@@ -29,7 +27,6 @@ from dsrl_drake.plants.point_mass import PointMassConfig, simulate_impedance
 from dsrl_drake.policies.dmp import Dmp
 from dsrl_drake.policies.gmr import GmrPolicy
 
-EXP = Path(__file__).resolve().parents[1] / "experiments"
 K_DS = 1.5            # 1/s: the linear DS v = -K_DS x of the hand-checkable cases
 PLANT = PlantSpec(dt=0.01, n_steps=500, mass=0.1, damping=0.1, s_min=1.0, s_max=500.0)
 X0 = np.array([-40.0, 20.0])
@@ -44,15 +41,7 @@ def linear_ds(k=K_DS, s0=10.0) -> GmrPolicy:
 
 
 def load_script():
-    sys.path.insert(0, str(EXP))
-    try:
-        spec = importlib.util.spec_from_file_location("side_by_side", EXP / "side_by_side.py")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules["side_by_side"] = mod          # dataclasses look their module up
-        spec.loader.exec_module(mod)
-        return mod
-    finally:
-        sys.path.remove(str(EXP))
+    return load_experiment("side_by_side")
 
 
 def run(family, theta=None, pert=None, plant=PLANT, x0=X0):

@@ -1,29 +1,18 @@
 """Light switch (Buchli Sec. 5.2.1): model, detent, contact flip, cost term, experiment."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant
+from support.experiments import load_experiment
+from support.models import welded_model
 
 from dsrl_drake.learning.costs import SwitchFlippedCost, Task, TrajectoryBatch
 from dsrl_drake.plants.fixtures import detent_energy, detent_torque, regularized_coulomb
-from dsrl_drake.scenarios.models import models_dir
-
-EXP = Path(__file__).resolve().parents[1] / "experiments"
 
 
 def _load_experiment():
-    sys.path.insert(0, str(EXP))
-    spec = importlib.util.spec_from_file_location("buchli_switch", EXP / "buchli_switch.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["buchli_switch"] = mod                 # dataclasses need the module
-    spec.loader.exec_module(mod)
-    return mod
+    return load_experiment("buchli_switch", keep_path=True)
 
 
 @pytest.fixture(scope="module")
@@ -37,11 +26,7 @@ def problem(exp):
 
 
 def test_switch_model_parses():
-    plant = MultibodyPlant(0.002)
-    (inst,) = Parser(plant).AddModels(str(models_dir() / "light_switch.sdf"))
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("switch_base", inst))
-    plant.Finalize()
-    j = plant.GetJointByName("toggle", inst)
+    plant, j = welded_model("light_switch.sdf", "switch_base", "toggle")
     assert plant.num_positions() == 1 and plant.num_actuators() == 0
     np.testing.assert_allclose([j.position_lower_limits()[0], j.position_upper_limits()[0]],
                                [-0.6, 0.6])

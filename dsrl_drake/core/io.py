@@ -19,7 +19,7 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -123,20 +123,30 @@ def write_npz(path: str | os.PathLike, **arrays: Any) -> Path:
     return write_bytes(path, buf.getvalue())
 
 
-def load_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
+def load_npz(path: str | os.PathLike, what: str | None = None,
+             require: Iterable[str] = ()) -> dict[str, np.ndarray]:
     """All arrays of an ``.npz`` (``allow_pickle=False``), copied out of the file.
 
-    Raises ``ValueError`` naming the file when it is truncated or not an npz.
+    Raises ``ValueError`` naming the file when it is truncated or not an npz. With
+    ``what`` (e.g. ``"policy"``), a missing file raises ``FileNotFoundError("<what> file
+    not found: <path>")`` and a file lacking one of the arrays named in ``require`` raises
+    ``ValueError("<path> is not a <what> file: missing [...]")``.
     """
     path = Path(path)
+    if what is not None and not path.is_file():
+        raise FileNotFoundError(f"{what} file not found: {path}")
     try:
         with np.load(path, allow_pickle=False) as z:
-            return {k: z[k].copy() for k in z.files}
+            data = {k: z[k].copy() for k in z.files}
     except FileNotFoundError:
         raise
     except Exception as exc:  # BadZipFile, EOFError, ValueError, OSError, ...
         raise ValueError(f"{path}: not a readable .npz file ({type(exc).__name__}: {exc})") \
             from None
+    missing = set(require) - set(data)
+    if missing:
+        raise ValueError(f"{path} is not a {what or 'matching'} file: missing {sorted(missing)}")
+    return data
 
 
 def write_csv(path: str | os.PathLike, rows: Sequence[Mapping[str, Any]],

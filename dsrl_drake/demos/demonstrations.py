@@ -157,13 +157,7 @@ class Demonstrations:
         ``FileNotFoundError`` if it does not exist, ``ValueError`` naming the file if
         it is not a readable npz (truncated, corrupt) or lacks the demonstration arrays.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"demonstrations file not found: {path}")
-        data = load_npz(path)
-        missing = {"positions", "velocities", "times"} - set(data)
-        if missing:
-            raise ValueError(f"{path} is not a demonstrations file: missing {sorted(missing)}")
+        data = load_npz(path, what="demonstrations", require=("positions", "velocities", "times"))
         return cls(
             positions=data["positions"], velocities=data["velocities"], times=data["times"],
             stiffness=data.get("stiffness"),

@@ -4,18 +4,12 @@
   Buchli Table 1), the weights, the projection M and the control matrices;
 - :mod:`dsrl_drake.learning.exploration`: the noise samplers (Rey Sec. 4);
 - :mod:`dsrl_drake.learning.costs`: :class:`Task`, :class:`TrajectoryBatch`, every cost
-  term and the term registry;
+  term and the term registry (all re-exported here);
 - :mod:`dsrl_drake.learning.dmp`: what PI² needs for the DMP family (Buchli Sec. 4).
 """
 
-from dsrl_drake.learning.costs import (
-    CostResult,
-    CostTerm,
-    Task,
-    TrajectoryBatch,
-    make_term,
-    register_term,
-)
+from dsrl_drake.learning.costs import *  # noqa: F403  (every name of costs.__all__)
+from dsrl_drake.learning.costs import __all__ as _costs_all
 from dsrl_drake.learning.dmp import DmpControl, DmpProblem, dmp_pi2_config
 from dsrl_drake.learning.exploration import (
     DiagonalNoise,
@@ -33,8 +27,6 @@ from dsrl_drake.learning.pi2 import (
 )
 
 __all__ = [
-    "CostResult",
-    "CostTerm",
     "DiagonalNoise",
     "DmpControl",
     "DmpProblem",
@@ -45,11 +37,8 @@ __all__ = [
     "RolloutResult",
     "StableNoise",
     "StructuredControl",
-    "Task",
-    "TrajectoryBatch",
     "dmp_pi2_config",
     "homogeneous_variances",
-    "make_term",
     "policy_basis_activation",
-    "register_term",
+    *_costs_all,
 ]

@@ -40,6 +40,7 @@ from dsrl_drake.plants.cartesian import (
     task_stiffness,
     task_velocity,
 )
+from dsrl_drake.plants.cartesian_gains import CartesianGainFields
 from dsrl_drake.plants.comparison import (
     DmpFamily,
     GmrFamily,
@@ -105,6 +106,7 @@ __all__ = [
     "STIFFNESS_MODES",
     "TASK_NAMES",
     "TEACHER_VARIATION",
+    "CartesianGainFields",
     "CartesianImpedanceGains",
     "DivergentFieldSpec",
     "DmpFamily",

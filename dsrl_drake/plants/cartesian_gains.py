@@ -19,6 +19,7 @@ __all__ = [
     "DAMPING_MODES",
     "GAIN_NAMES",
     "INERTIA_MODES",
+    "CartesianGainFields",
     "CartesianImpedanceGains",
     "DampingMode",
     "InertiaMode",
@@ -32,7 +33,30 @@ InertiaMode = Literal["full", "decoupled"]
 
 
 @dataclass(frozen=True)
-class CartesianImpedanceGains:
+class CartesianGainFields:
+    """The gain fields (and defaults) a configuration states, without checks.
+
+    The base of :class:`CartesianImpedanceGains` (which adds ``y_plane`` and
+    ``omega_max`` and validates) and of the digging scenario's ``ControllerConfig``;
+    :meth:`gain_values` gives them as keywords for :class:`CartesianImpedanceGains`.
+    """
+
+    damping_ratio: float = 1.0
+    orientation_scale: float = 10.0
+    k_out_translation: float = 2000.0
+    k_out_rotation: float = 50.0
+    k_null: float = 10.0
+    d_null: float = 2.0
+    s_min: float = 10.0
+    s_max: float = 3000.0
+
+    def gain_values(self) -> dict[str, float]:
+        """The fields of :class:`CartesianGainFields` as a dict (keywords of the gains)."""
+        return {f.name: getattr(self, f.name) for f in fields(CartesianGainFields)}
+
+
+@dataclass(frozen=True)
+class CartesianImpedanceGains(CartesianGainFields):
     """Gains of the planar Cartesian impedance law (Rey Sec. 6), SI units.
 
     Attributes
@@ -60,14 +84,6 @@ class CartesianImpedanceGains:
         about ``0.3 / dt`` when the plant step ``dt`` is large.
     """
 
-    damping_ratio: float = 1.0
-    orientation_scale: float = 10.0
-    k_out_translation: float = 2000.0
-    k_out_rotation: float = 50.0
-    k_null: float = 10.0
-    d_null: float = 2.0
-    s_min: float = 10.0
-    s_max: float = 3000.0
     y_plane: float = 0.0
     omega_max: float = float("inf")
 

@@ -72,10 +72,19 @@ __all__ = [
 
 
 # --------------------------------------------------------------- perturbations
-def _window(name: str, onset: float, duration: float) -> tuple[float, float]:
-    onset = check_positive(f"{name}.onset", onset, allow_zero=True)
-    duration = check_positive(f"{name}.duration", duration)
-    return onset, duration
+def _set_window(obj: Any, name: str) -> None:
+    """Check and store ``obj.onset`` (>= 0) and ``obj.duration`` (> 0) as floats."""
+    object.__setattr__(obj, "onset", check_positive(f"{name}.onset", obj.onset,
+                                                    allow_zero=True))
+    object.__setattr__(obj, "duration", check_positive(f"{name}.duration", obj.duration))
+
+
+def _vector(name: str, value: Any) -> tuple[float, ...]:
+    """A non-empty finite vector as a tuple of floats."""
+    v = as_float_array(name, value, ndim=1)
+    if v.size == 0:
+        raise ValueError(f"{name} must not be empty")
+    return tuple(v.tolist())
 
 
 @dataclass(frozen=True)
@@ -91,13 +100,8 @@ class Push:
     duration: float
 
     def __post_init__(self) -> None:
-        f = as_float_array("push.force", self.force, ndim=1)
-        if f.size == 0:
-            raise ValueError("push.force must not be empty")
-        object.__setattr__(self, "force", tuple(f.tolist()))
-        o, d = _window("push", self.onset, self.duration)
-        object.__setattr__(self, "onset", o)
-        object.__setattr__(self, "duration", d)
+        object.__setattr__(self, "force", _vector("push.force", self.force))
+        _set_window(self, "push")
 
 
 @dataclass(frozen=True)
@@ -108,9 +112,7 @@ class Hold:
     duration: float
 
     def __post_init__(self) -> None:
-        o, d = _window("hold", self.onset, self.duration)
-        object.__setattr__(self, "onset", o)
-        object.__setattr__(self, "duration", d)
+        _set_window(self, "hold")
 
 
 @dataclass(frozen=True)
@@ -121,10 +123,7 @@ class GoalShift:
     onset: float
 
     def __post_init__(self) -> None:
-        off = as_float_array("goal_shift.offset", self.offset, ndim=1)
-        if off.size == 0:
-            raise ValueError("goal_shift.offset must not be empty")
-        object.__setattr__(self, "offset", tuple(off.tolist()))
+        object.__setattr__(self, "offset", _vector("goal_shift.offset", self.offset))
         object.__setattr__(self, "onset", check_positive("goal_shift.onset", self.onset,
                                                          allow_zero=True))
 

@@ -478,10 +478,7 @@ class GmrPolicy:
         ``FileNotFoundError`` if it does not exist, ``ValueError`` naming the file if
         it is not a readable npz (truncated, corrupt) or not a policy archive.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"policy file not found: {path}")
-        return cls.from_arrays(load_npz(path), source=path)
+        return cls.from_arrays(load_npz(path, what="policy"), source=Path(path))
 
 
 def _check_blocks(blocks, n_in: int, n_out: int) -> tuple[tuple[str, int], ...]:

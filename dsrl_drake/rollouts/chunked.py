@@ -153,11 +153,7 @@ class ChunkedBackend:
     def n_params(self) -> int:
         """Length of theta (from the spec, else asked from a worker)."""
         if self._n_params is None:
-            info = self._info()
-            if info.get("build_error"):
-                raise RuntimeError(f"the workers could not build {self.spec.name!r}:\n"
-                                   f"{info['build_error']}")
-            self._n_params = int(info["n_params"])
+            self._accept_infos([self._info()])
         return self._n_params
 
     def chunks(self, n_rollouts: int) -> list[np.ndarray]:
@@ -252,6 +248,18 @@ class ChunkedBackend:
         self.close()
 
     # ----------------------------------------------------------------- helpers
+    def _accept_infos(self, infos: list[dict[str, Any]], workers: str = "workers"
+                      ) -> list[dict[str, Any]]:
+        """Raise the first build error of the workers' infos (``RuntimeError``), else note
+        ``n_params`` (when the spec did not give it); returns ``infos``."""
+        for info in infos:
+            if info.get("build_error"):
+                raise RuntimeError(f"the {workers} could not build {self.spec.name!r}:\n"
+                                   f"{info['build_error']}")
+        if self._n_params is None:
+            self._n_params = int(infos[0]["n_params"])
+        return infos
+
     def _raise_build_error(self, out: Outcome) -> None:
         if out.result is not None and out.result.build_failed:
             raise RuntimeError(f"the workers could not build {self.spec.name!r} "

@@ -148,14 +148,7 @@ class ProcessPoolBackend(ChunkedBackend):
         """
         pool = self._ensure_pool()
         futs = [pool.submit(_pool_info) for _ in range(self.n_workers)]
-        infos = [f.result() for f in futs]
-        for info in infos:
-            if info.get("build_error"):
-                raise RuntimeError(f"the workers could not build {self.spec.name!r}:\n"
-                                   f"{info['build_error']}")
-        if self._n_params is None:
-            self._n_params = int(infos[0]["n_params"])
-        return infos
+        return self._accept_infos([f.result() for f in futs])
 
     @property
     def worker_pids(self) -> list[int]:

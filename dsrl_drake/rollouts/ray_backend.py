@@ -157,14 +157,8 @@ class RayBackend(ChunkedBackend):
     def start(self) -> list[dict[str, Any]]:
         """Create every actor now (each builds its backend); return their infos."""
         actors = self._ensure_actors()
-        infos = self._ray.get([a.info.remote() for a in actors])
-        for info in infos:
-            if info.get("build_error"):
-                raise RuntimeError(f"the Ray actors could not build {self.spec.name!r}:\n"
-                                   f"{info['build_error']}")
-        if self._n_params is None:
-            self._n_params = int(infos[0]["n_params"])
-        return infos
+        return self._accept_infos(self._ray.get([a.info.remote() for a in actors]),
+                                  workers="Ray actors")
 
     def _info(self) -> dict[str, Any]:
         return self._ray.get(self._ensure_actors()[0].info.remote())

@@ -59,6 +59,7 @@ from dsrl_drake.rollouts.base import check_thetas
 from dsrl_drake.rollouts.runner import run_each, situation_indices
 from dsrl_drake.rollouts.spec import BackendSpec
 from dsrl_drake.scenarios.models import IIWA_JOINT_NAMES, models_dir
+from dsrl_drake.systems.context import sub_contexts
 from dsrl_drake.systems.dmp import DmpSystem
 from dsrl_drake.systems.variable_gain_pd import VariableGainPdController
 
@@ -242,11 +243,9 @@ class JointPdDiagram:
     _sub: dict[str, Context] = dc_field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._sub = {"dmp": self.dmp_system.GetMyMutableContextFromRoot(self.context),
-                     "plant": self.plant.GetMyMutableContextFromRoot(self.context),
-                     "controller": self.controller.GetMyMutableContextFromRoot(self.context)}
-        self._log_contexts = {k: lg.GetMyMutableContextFromRoot(self.context)
-                              for k, lg in self.loggers.items()}
+        self._sub = sub_contexts(self.context, {
+            "dmp": self.dmp_system, "plant": self.plant, "controller": self.controller})
+        self._log_contexts = sub_contexts(self.context, self.loggers)
         self._fk_context = self.plant.CreateDefaultContext()
         self._ee_offset = np.asarray(self.cfg.ee_offset, dtype=float).reshape(3, 1)
 

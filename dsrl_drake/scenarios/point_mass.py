@@ -78,6 +78,7 @@ from dsrl_drake.resources import resource_path
 from dsrl_drake.rollouts.base import as_gmr_policy, check_kind, check_thetas
 from dsrl_drake.rollouts.runner import mark_failed, run_each, situation_indices
 from dsrl_drake.rollouts.spec import BackendSpec
+from dsrl_drake.systems.context import sub_contexts
 from dsrl_drake.systems.disturbances import DivergentForceField, HalfPlaneForce, ViscousDamping
 from dsrl_drake.systems.gmr_policy import GmrPolicySystem
 from dsrl_drake.systems.impedance import VariableImpedanceController
@@ -152,13 +153,10 @@ class PointMassDiagram:
     _sub: dict[str, Context] = dc_field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        # Subcontexts, looked up once: setting values through them costs microseconds.
-        systems = {"policy": self.policy_system, "integrator": self.integrator,
-                   "plant": self.plant, "field": self.field, "half_plane": self.half_plane}
-        self._sub = {k: s.GetMyMutableContextFromRoot(self.context)
-                     for k, s in systems.items() if s is not None}
-        self._log_contexts = {k: lg.GetMyMutableContextFromRoot(self.context)
-                              for k, lg in self.loggers.items()}
+        self._sub = sub_contexts(self.context, {
+            "policy": self.policy_system, "integrator": self.integrator, "plant": self.plant,
+            "field": self.field, "half_plane": self.half_plane})
+        self._log_contexts = sub_contexts(self.context, self.loggers)
 
     @property
     def plant_context(self) -> Context:

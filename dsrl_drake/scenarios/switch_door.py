@@ -79,13 +79,18 @@ class _HingedFixture(JointPdEnvironment):
     axis, with a generalized-force system on its joint; logs the fixture's state.
 
     Subclasses set ``model_file``, ``base_frame``, ``joint_name``, ``system_name``,
-    ``signal`` and :meth:`torque_system`.
+    ``signal``, ``config_type`` (the config dataclass, default-constructed when no
+    ``cfg`` is given) and ``torque_type`` with ``torque_args``: the joint's torque system
+    is ``torque_type(nv, v_index, *(cfg.<arg> for arg in torque_args))``.
     """
 
     model_file = base_frame = joint_name = system_name = signal = ""
+    config_type: type = type(None)
+    torque_type: type = LeafSystem
+    torque_args: tuple[str, ...] = ()
 
-    def __init__(self, cfg):
-        self.cfg = cfg
+    def __init__(self, cfg=None):
+        self.cfg = self.config_type() if cfg is None else cfg
         self.instance = None
 
     def pose(self) -> RigidTransform:
@@ -99,8 +104,9 @@ class _HingedFixture(JointPdEnvironment):
         plant.WeldFrames(plant.world_frame(),
                          plant.GetFrameByName(self.base_frame, self.instance), self.pose())
 
-    def torque_system(self, nv: int, v_index: int) -> LeafSystem:  # pragma: no cover
-        raise NotImplementedError
+    def torque_system(self, nv: int, v_index: int) -> LeafSystem:
+        """The generalized-force system on the fixture's joint (velocity ``v_index``)."""
+        return self.torque_type(nv, v_index, *(getattr(self.cfg, a) for a in self.torque_args))
 
     def add_systems(self, builder: DiagramBuilder, plant: MultibodyPlant) -> dict:
         joint = plant.GetJointByName(self.joint_name, self.instance)
@@ -118,12 +124,7 @@ class LightSwitchEnvironment(_HingedFixture):
 
     model_file, base_frame, joint_name = "light_switch.sdf", "switch_base", "toggle"
     system_name, signal = "detent", "switch"
-
-    def __init__(self, cfg: SwitchConfig | None = None):
-        super().__init__(SwitchConfig() if cfg is None else cfg)
-
-    def torque_system(self, nv: int, v_index: int) -> LeafSystem:
-        return DetentTorque(nv, v_index, self.cfg.psi0, self.cfg.tau_b)
+    config_type, torque_type, torque_args = SwitchConfig, DetentTorque, ("psi0", "tau_b")
 
     def set_default_state(self, diagram, plant, root_context) -> None:
         ctx = plant.GetMyMutableContextFromRoot(root_context)
@@ -149,9 +150,4 @@ class DoorEnvironment(_HingedFixture):
 
     model_file, base_frame, joint_name = "door.sdf", "door_frame", "hinge"
     system_name, signal = "hinge_friction", "door"
-
-    def __init__(self, cfg: DoorConfig | None = None):
-        super().__init__(DoorConfig() if cfg is None else cfg)
-
-    def torque_system(self, nv: int, v_index: int) -> LeafSystem:
-        return HingeFriction(nv, v_index, self.cfg.tau_s, self.cfg.omega_s)
+    config_type, torque_type, torque_args = DoorConfig, HingeFriction, ("tau_s", "omega_s")

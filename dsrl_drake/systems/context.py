@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 from pydrake.systems.framework import Context, System
+
+__all__ = ["own_context", "sub_contexts"]
 
 
 def own_context(system: System, context: Context) -> Context:
@@ -17,3 +21,9 @@ def own_context(system: System, context: Context) -> Context:
     except RuntimeError:
         return system.GetMyMutableContextFromRoot(context)
     return context
+
+
+def sub_contexts(root: Context, systems: Mapping[str, System | None]) -> dict[str, Context]:
+    """Each named system's mutable sub-context of the Diagram's ``root`` Context (``None``
+    entries skipped), looked up once: setting values through them costs microseconds."""
+    return {k: s.GetMyMutableContextFromRoot(root) for k, s in systems.items() if s is not None}

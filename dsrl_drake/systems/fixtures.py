@@ -16,7 +16,30 @@ from dsrl_drake.plants.fixtures import detent_torque, regularized_coulomb
 __all__ = ["DetentTorque", "HingeFriction"]
 
 
-class DetentTorque(LeafSystem):
+class _JointTorque(LeafSystem):
+    """A torque on one joint from its state, as a plant applied-generalized-force vector.
+
+    Input ``state`` (2,): ``[psi, psi_dot]`` of the fixture's joint; output
+    ``generalized_force`` (nv,): :meth:`torque` of that state at velocity index
+    ``v_index``, zero elsewhere.
+    """
+
+    def __init__(self, nv: int, v_index: int):
+        super().__init__()
+        self.nv, self.v_index = int(nv), int(v_index)
+        self._in = self.DeclareVectorInputPort("state", 2)
+        self.DeclareVectorOutputPort("generalized_force", self.nv, self._calc)
+
+    def torque(self, state: np.ndarray) -> float:  # pragma: no cover
+        raise NotImplementedError
+
+    def _calc(self, context, out: BasicVector) -> None:
+        f = np.zeros(self.nv)
+        f[self.v_index] = self.torque(self._in.Eval(context))
+        out.SetFromVector(f)
+
+
+class DetentTorque(_JointTorque):
     """Detent torque on one joint as a plant applied-generalized-force vector.
 
     Input ``state`` (2,): ``[psi, psi_dot]`` of the switch instance; output
@@ -25,20 +48,15 @@ class DetentTorque(LeafSystem):
     """
 
     def __init__(self, nv: int, v_index: int, psi0: float, tau_b: float):
-        super().__init__()
-        self.nv, self.v_index = int(nv), int(v_index)
+        super().__init__(nv, v_index)
         self.psi0, self.tau_b = float(psi0), float(tau_b)
-        self._in = self.DeclareVectorInputPort("state", 2)
-        self.DeclareVectorOutputPort("generalized_force", self.nv, self._calc)
 
-    def _calc(self, context, out: BasicVector) -> None:
-        psi = self._in.Eval(context)[0]
-        f = np.zeros(self.nv)
-        f[self.v_index] = detent_torque(psi, self.psi0, self.tau_b)
-        out.SetFromVector(f)
+    def torque(self, state: np.ndarray) -> float:
+        """``detent_torque(psi, psi0, tau_b)``."""
+        return detent_torque(state[0], self.psi0, self.tau_b)
 
 
-class HingeFriction(LeafSystem):
+class HingeFriction(_JointTorque):
     """Regularized Coulomb torque on one joint as an applied-generalized-force vector.
 
     Input ``state`` (2,) ``[psi, omega]``; output (nv,) with
@@ -46,14 +64,9 @@ class HingeFriction(LeafSystem):
     """
 
     def __init__(self, nv: int, v_index: int, tau_s: float, omega_s: float):
-        super().__init__()
-        self.nv, self.v_index = int(nv), int(v_index)
+        super().__init__(nv, v_index)
         self.tau_s, self.omega_s = float(tau_s), float(omega_s)
-        self._in = self.DeclareVectorInputPort("state", 2)
-        self.DeclareVectorOutputPort("generalized_force", self.nv, self._calc)
 
-    def _calc(self, context, out: BasicVector) -> None:
-        f = np.zeros(self.nv)
-        f[self.v_index] = regularized_coulomb(self._in.Eval(context)[1], self.tau_s,
-                                              self.omega_s)
-        out.SetFromVector(f)
+    def torque(self, state: np.ndarray) -> float:
+        """``regularized_coulomb(omega, tau_s, omega_s)``."""
+        return regularized_coulomb(state[1], self.tau_s, self.omega_s)

@@ -73,6 +73,12 @@ class TrajectoryBatch:
     def batch_shape(self) -> tuple[int, ...]:
         return self.x.shape[:-3]
 
+    def logged_stiffness(self, term: str, what: str = "stiffness") -> np.ndarray:
+        """``self.stiffness``; ``ValueError`` naming the cost ``term`` if none was logged."""
+        if self.stiffness is None:
+            raise ValueError(f"the {term} cost needs trajectories with logged {what}")
+        return self.stiffness
+
     def step_velocities(self) -> np.ndarray:
         """xdot_i = (x_{i+1} - x_i) / dt, shape (..., S, n_steps, d)."""
         if self.velocities is not None:

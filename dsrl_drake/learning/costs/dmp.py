@@ -27,10 +27,9 @@ class GainCost(CostTerm):
     kind: str = "step"
 
     def __call__(self, traj):
-        if traj.stiffness is None:
-            raise ValueError("the gain cost needs trajectories with logged gains (stiffness)")
+        k = traj.logged_stiffness("gain", "gains (stiffness)")
         w = 1.0 / traj.n_steps if self.weight is None else float(self.weight)
-        return w * np.sum(traj.stiffness, axis=-1)
+        return w * np.sum(k, axis=-1)
 
 
 @dataclass

@@ -126,9 +126,7 @@ class StiffnessCost(CostTerm):
     kind: str = "step"
 
     def __call__(self, traj):
-        if traj.stiffness is None:
-            raise ValueError("the stiffness cost needs trajectories with logged stiffness")
-        s = traj.stiffness
+        s = traj.logged_stiffness("stiffness")
         if self.dims and s.shape[-1] == 1:
             s = np.broadcast_to(s, s.shape[:-1] + (int(self.dims),))
         return self.weight * np.sqrt(np.sum(s * s, axis=-1))

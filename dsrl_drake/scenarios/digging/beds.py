@@ -21,7 +21,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Context, DiagramBuilder
 
 from dsrl_drake.core.checks import check_int
-from dsrl_drake.core.io import write_npz
+from dsrl_drake.core.io import load_npz, write_npz
 from dsrl_drake.scenarios.digging.config import (
     DiggingConfig,
     as_digging_config,
@@ -86,18 +86,11 @@ class Bed:
     def load(cls, path: str | os.PathLike) -> Bed:
         """Read a bed file (``FileNotFoundError`` / ``ValueError`` naming it)."""
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"bed file not found: {path}")
-        with np.load(path, allow_pickle=False) as d:
-            missing = {"q", "v", "joint", "count", "radii"} - set(d.files)
-            if missing:
-                raise ValueError(f"{path} is not a bed file: missing {sorted(missing)}")
-            return cls(q=d["q"].copy(), v=d["v"].copy(), joint=str(d["joint"]),
-                       count=int(d["count"]), radii=d["radii"].copy(),
-                       seed=int(d["seed"]) if "seed" in d.files else 0,
-                       settle_time=float(d["settle_time"]) if "settle_time" in d.files else 0.0,
-                       surface=float(d["surface"]) if "surface" in d.files else 0.0,
-                       name=path.stem)
+        d = load_npz(path, what="bed", require=("q", "v", "joint", "count", "radii"))
+        return cls(q=d["q"], v=d["v"], joint=str(d["joint"]), count=int(d["count"]),
+                   radii=d["radii"], seed=int(d["seed"]) if "seed" in d else 0,
+                   settle_time=float(d["settle_time"]) if "settle_time" in d else 0.0,
+                   surface=float(d["surface"]) if "surface" in d else 0.0, name=path.stem)
 
     def digest(self) -> str:
         """Short hash of the state (to tell beds apart in logs)."""

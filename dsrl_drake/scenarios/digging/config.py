@@ -31,6 +31,7 @@ from dsrl_drake.learning.costs import Task
 from dsrl_drake.learning.costs.digging import digging_task
 from dsrl_drake.plants import cartesian as C
 from dsrl_drake.plants.cartesian import CartesianImpedanceGains
+from dsrl_drake.plants.cartesian_gains import CartesianGainFields
 from dsrl_drake.plants.digging import (
     ScoopParams,
     level_fill_weight,
@@ -184,32 +185,23 @@ class GravelConfig:
         return float(np.mean(np.diff(p))) if p.size > 1 else float(SHOVEL_BLADE_INNER[1])
 
 
-@dataclass
-class ControllerConfig:
+@dataclass(frozen=True)
+class ControllerConfig(CartesianGainFields):
     """Cartesian impedance gains (:class:`~dsrl_drake.plants.cartesian.CartesianImpedanceGains`).
 
-    ``s_min``/``s_max`` are the stiffness bounds (N/m) the applied stiffness is
-    clamped to. ``cap_at_time_step``: cap the modal frequencies at ``0.4 / dt`` (the
-    pitch mode of ``10 s`` would otherwise reach 120-310 rad/s, unstable at 5 ms).
+    The gain fields are those of :class:`~dsrl_drake.plants.cartesian_gains.CartesianGainFields`
+    (same names and defaults). ``s_min``/``s_max`` are the stiffness bounds (N/m) the
+    applied stiffness is clamped to. ``cap_at_time_step``: cap the modal frequencies at
+    ``0.4 / dt`` (the pitch mode of ``10 s`` would otherwise reach 120-310 rad/s, unstable
+    at 5 ms).
     """
 
-    damping_ratio: float = 1.0
-    orientation_scale: float = 10.0
-    k_out_translation: float = 2000.0
-    k_out_rotation: float = 50.0
-    k_null: float = 10.0
-    d_null: float = 2.0
-    s_min: float = 10.0
-    s_max: float = 3000.0
     damping_mode: str = "double_diagonalization"
     cap_at_time_step: bool = True
 
     def gains(self) -> CartesianImpedanceGains:
         """The gains (``omega_max`` left to the controller's ``time_step`` cap)."""
-        return CartesianImpedanceGains(
-            damping_ratio=self.damping_ratio, orientation_scale=self.orientation_scale,
-            k_out_translation=self.k_out_translation, k_out_rotation=self.k_out_rotation,
-            k_null=self.k_null, d_null=self.d_null, s_min=self.s_min, s_max=self.s_max)
+        return CartesianImpedanceGains(**self.gain_values())
 
 
 @dataclass

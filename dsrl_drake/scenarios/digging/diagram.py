@@ -42,6 +42,7 @@ from dsrl_drake.scenarios.digging.scene import Scene, add_scene, solve_tool_pose
 from dsrl_drake.scenarios.digging.sleep import PebbleSleeper
 from dsrl_drake.scenarios.models import make_control_plant
 from dsrl_drake.systems.cartesian_impedance import CartesianImpedanceController
+from dsrl_drake.systems.context import sub_contexts
 from dsrl_drake.systems.gmr_policy import GmrPolicySystem
 from dsrl_drake.systems.reference_integrator import ReferenceIntegrator
 from dsrl_drake.systems.wrench_sensor import WeldWrenchSensor
@@ -120,11 +121,9 @@ class DiggingDiagram:
     _sub: dict = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        systems = {"policy": self.policy_system, "integrator": self.integrator,
-                   "plant": self.scene.plant}
-        self._sub = {k: s.GetMyMutableContextFromRoot(self.context) for k, s in systems.items()}
-        self._log_contexts = {k: lg.GetMyMutableContextFromRoot(self.context)
-                              for k, lg in self.loggers.items()}
+        self._sub = sub_contexts(self.context, {
+            "policy": self.policy_system, "integrator": self.integrator, "plant": self.scene.plant})
+        self._log_contexts = sub_contexts(self.context, self.loggers)
 
     @property
     def plant(self) -> MultibodyPlant:
