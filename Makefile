@@ -1,5 +1,8 @@
 # dsrl_drake — the two commands a new user runs: `make demo` and `make test`.
-PYTHON ?= python3
+# The venv uses the newest supported Python present (3.13, then 3.12; .ci/find_python.sh);
+# override with `make PYTHON=/path/to/python3.12 ...`.
+PYTHON ?=
+PY     := $(shell PYTHON=$(PYTHON) bash .ci/find_python.sh)
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
@@ -10,7 +13,11 @@ EXTRAS ?= test,dev,ray
 install: $(STAMP)
 
 $(STAMP): pyproject.toml constraints.txt
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@test -n "$(PY)" || { echo "no Python >= 3.12 found: set PYTHON=" >&2; exit 1; }
+	@# a venv left by an older interpreter is rebuilt
+	@if [ -x $(BIN)/python ] && ! $(BIN)/python -c 'import sys; sys.exit(sys.version_info < (3, 12))'; then \
+		echo "rebuilding $(VENV) (its Python is older than 3.12)"; rm -rf $(VENV); fi
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[$(EXTRAS)]"
 	touch $(STAMP)

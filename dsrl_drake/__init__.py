@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dsrl_drake.core.lazy import lazy_exports
 
-__version__ = "0.2.0.dev0"
+__version__ = "0.2.0.dev0"  # = pyproject.toml (tests/test_packaging.py)
 
 #: public name -> the subpackage exporting it
 _API: dict[str, str] = {}
@@ -29,12 +29,15 @@ for _module, _names in {
     "dsrl_drake.plants": ("PointMassConfig", "simulate_impedance"),
     "dsrl_drake.rollouts": ("BackendSpec", "NumpyReferenceBackend", "ProcessPoolBackend",
                             "RolloutBackend", "run_each"),
-    "dsrl_drake.systems": ("CartesianImpedanceController", "DivergentForceField", "DmpSystem",
-                           "GmrPolicySystem", "HalfPlaneForce", "ReferenceIntegrator",
-                           "VariableGainPdController", "VariableImpedanceController",
-                           "ViscousDamping"),
+    "dsrl_drake.systems": ("CartesianImpedanceController", "DetentTorque",
+                           "DivergentForceField", "DmpSystem", "GmrPolicySystem",
+                           "HalfPlaneForce", "HingeFriction", "JointTorqueSystem",
+                           "ReferenceIntegrator", "ReferenceSource", "VariableGainPdController",
+                           "VariableImpedanceController", "ViscousDamping", "WeldWrenchSensor"),
     "dsrl_drake.scenarios": ("build_reference_diagram", "simulate_reference",
-                             "DrakeReferenceBackend"),
+                             "DrakeReferenceBackend", "build_point_mass_diagram",
+                             "build_joint_pd_diagram", "build_iiwa_task_diagram",
+                             "build_digging_diagram", "DiggingBackend", "load_digging_config"),
     "dsrl_drake.runs": ("RunConfig", "load_config", "build_problem", "train", "run_learning",
                         "run_protocol", "RunDir", "ScenarioRecord", "register_scenario",
                         "get_scenario"),

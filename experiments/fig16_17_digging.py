@@ -37,7 +37,6 @@ from dsrl_drake.runs import build_problem, evaluate_on_beds, load_config, run_le
 from dsrl_drake.runs.protocols import write_json
 
 CONFIG = CONFIGS / "fig16_17_digging.yaml"
-SMOKE_SCENE = "diagrams/digging_scenario_smoke.yaml"
 COMPONENTS = ("gravel", "goal", "force", "stiffness", "acceleration", "control")
 
 
@@ -52,9 +51,9 @@ def run_config(args, s0: float, seed: int, *, smoke_beds: list[str] | None = Non
     if args.rollouts is not None:
         cfg["pi2"]["n_rollouts"] = args.rollouts
     if args.smoke:
-        from dsrl_drake.scenarios.digging import load_digging_config
+        from dsrl_drake.scenarios.digging import SMOKE_CONFIG_PATH
 
-        scene = load_yaml(load_digging_config(SMOKE_SCENE).resolve(SMOKE_SCENE))
+        scene = load_yaml(SMOKE_CONFIG_PATH)
         scene["beds"] = smoke_beds or []
         cfg["scenario"]["digging"] = scene
     return cfg
@@ -62,9 +61,14 @@ def run_config(args, s0: float, seed: int, *, smoke_beds: list[str] | None = Non
 
 def smoke_beds(out: Path, n: int = 2) -> list[str]:
     """Beds of the smoke scene (settled once, < 1 s each), stored in the run directory."""
-    from dsrl_drake.scenarios.digging import Bed, load_digging_config, settle_bed
+    from dsrl_drake.scenarios.digging import (
+        SMOKE_CONFIG_PATH,
+        Bed,
+        load_digging_config,
+        settle_bed,
+    )
 
-    cfg = load_digging_config(SMOKE_SCENE)
+    cfg = load_digging_config(SMOKE_CONFIG_PATH)
     paths = []
     for seed in range(n):
         p = out / "smoke_beds" / f"bed_{seed}.npz"

@@ -302,7 +302,7 @@ def test_backend_batch_layout_beds_and_costs(smoke_backend, smoke_cfg):
     tb = smoke_backend.run(th, situations=np.array([1, 0]))
     np.testing.assert_array_equal(tb.extras["bed"][:, 0], [1, 0])   # kept for failures
     assert tb.failed.tolist() == [False, True] and np.isnan(tb.x[1]).all()
-    assert smoke_backend.last_failures == {1: "non-finite theta"}
+    assert smoke_backend.last_reasons == {1: "non-finite theta"}
     with pytest.raises(ValueError, match="beds"):
         smoke_backend.run(th, situations=np.array([0, 5]))
 

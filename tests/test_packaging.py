@@ -12,11 +12,11 @@ import os
 import subprocess
 import sys
 import sysconfig
+import tomllib
 import venv
 from pathlib import Path
 
 import pytest
-import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,6 +32,12 @@ def test_every_package_of_the_tree_is_listed_in_pyproject():
     resources = {f"dsrl_drake.resources.{k}" for k in ("models", "diagrams", "experiments",
                                                        "data")}
     assert listed == tree | resources
+
+
+def test_package_version_matches_pyproject():
+    import dsrl_drake
+
+    assert dsrl_drake.__version__ == _pyproject()["project"]["version"]
 
 
 def test_resource_folders_map_the_top_level_folders():

@@ -159,7 +159,7 @@ def test_spec_accepts_strings_and_rejects_bad_factories(scen):
                 scen["in_process"]["pm_numpy"].run(scen["thetas"]["pm_numpy"]))
     with pytest.raises(ValueError, match="top-level"):
         BackendSpec(lambda: None)
-    with pytest.raises(ValueError, match="module:function"):
+    with pytest.raises(ValueError, match="factory must be .package.module:attr."):
         BackendSpec("no_colon")
     with pytest.raises(ImportError, match="no attribute"):
         BackendSpec("dsrl_drake.rollouts.parallel:nope").resolve()

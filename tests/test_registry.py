@@ -195,3 +195,18 @@ def test_builtin_records_name_importable_replayers():
         fn = get_scenario(name).load_replayer()
         assert callable(fn) and fn.__name__ == f"replay_{name}"
     assert TOY.load_replayer() is None
+
+
+def test_a_failing_builtins_import_is_not_hidden(monkeypatch):
+    import sys
+
+    import dsrl_drake.runs.registry as registry
+
+    scenario_names()
+    monkeypatch.setattr(registry, "_REGISTRY", {})
+    monkeypatch.setattr(registry, "_BUILTINS_LOADED", False)
+    monkeypatch.setitem(sys.modules, "dsrl_drake.runs.builtin_scenarios", None)  # import fails
+    for _ in range(2):  # raised again on the next look-up, not "unknown scenario type"
+        with pytest.raises(ImportError, match="builtin_scenarios"):
+            get_scenario("point_mass")
+    assert registry._BUILTINS_LOADED is False and registry._REGISTRY == {}

@@ -84,9 +84,9 @@ class _Counting:
     def __init__(self, inner):
         self.inner, self.n_params, self.calls = inner, inner.n_params, []
 
-    def run(self, thetas, seeds=None):
+    def run(self, thetas, seeds=None, situations=None):
         self.calls.append(np.asarray(thetas).shape[0])
-        return self.inner.run(thetas, seeds)
+        return self.inner.run(thetas, seeds, situations)
 
     def close(self):
         self.inner.close()
@@ -106,6 +106,22 @@ def test_nominal_is_one_of_the_rollouts_no_extra_rollout(bed_paths):
     bed = int(problem.backend.inner.bed_indices(1, seed0)[0, 0])
     total = sum(v for k, v in comp.items() if k != "payload")[0, bed]
     assert hist[0]["total/noiseless"] == pytest.approx(total, rel=1e-9)
+
+
+def test_bed_evaluation_is_per_bed_in_every_bed_mode(bed_paths):
+    """evaluate_on_beds gives bed b's own cost in column b, with bed_mode "seed" or "all"."""
+    by_mode = {}
+    for mode in ("seed", "all"):
+        cfg = smoke_run_config(bed_paths)
+        cfg["scenario"]["bed_mode"] = mode
+        problem = build_problem(load_config(cfg))
+        tb, comp = evaluate_on_beds(problem, problem.policy.theta[None])
+        assert tb.x.shape[:2] == (2, 1)
+        np.testing.assert_array_equal(tb.extras["bed"][:, 0], [0, 1])
+        by_mode[mode] = comp
+    for k, v in by_mode["seed"].items():
+        assert v.shape == (1, 2)
+        np.testing.assert_array_equal(by_mode["all"][k], v)
 
 
 def test_run_dir_resume_and_bed_evaluation(tmp_path, bed_paths):

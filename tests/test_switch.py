@@ -135,3 +135,23 @@ def test_detent_and_hinge_friction_systems():
         f = system.get_output_port(0).Eval(ctx)
         assert f.shape == (5,) and np.count_nonzero(f[[0, 1, 2, 4]]) == 0
         assert f[3] == pytest.approx(float(expected), rel=1e-12) and f[3] != 0.0
+
+
+def test_joint_torque_system_base_places_a_user_torque():
+    """JointTorqueSystem (the fixtures' LeafSystem base): a user subclass (a linear spring)
+    gets the ports and its torque at v_index; the bare base refuses to compute."""
+    from dsrl_drake.systems.fixtures import JointTorqueSystem
+
+    class Spring(JointTorqueSystem):
+        def torque(self, state):
+            return -2.5 * state[0] - 0.5 * state[1]
+
+    system = Spring(4, 1)
+    ctx = system.CreateDefaultContext()
+    system.get_input_port(0).FixValue(ctx, [0.2, -0.4])
+    np.testing.assert_array_equal(system.get_output_port(0).Eval(ctx), [0.0, -0.3, 0.0, 0.0])
+    base = JointTorqueSystem(4, 1)
+    bctx = base.CreateDefaultContext()
+    base.get_input_port(0).FixValue(bctx, [0.2, -0.4])
+    with pytest.raises(NotImplementedError, match="must define torque"):
+        base.get_output_port(0).Eval(bctx)

@@ -145,3 +145,23 @@ def test_costs_package_exports_every_module_name():
         assert not missing, (name, missing)
         for n in mod.__all__:
             assert getattr(costs, n) is getattr(mod, n)
+
+
+def test_register_term_refuses_a_different_class_under_a_taken_name(monkeypatch):
+    from dataclasses import dataclass
+
+    from dsrl_drake.learning.costs import base, register_term
+
+    monkeypatch.setattr(base, "TERM_TYPES", dict(base.TERM_TYPES))  # restored afterwards
+
+    @dataclass
+    class OtherGoal(GoalCost):
+        pass
+
+    register_term("goal", GoalCost)  # the same class again: a no-op
+    assert base.TERM_TYPES["goal"] is GoalCost
+    with pytest.raises(ValueError, match=r"'goal' is already registered .*GoalCost.*replace"):
+        register_term("goal", OtherGoal)
+    assert base.TERM_TYPES["goal"] is GoalCost
+    register_term("goal", OtherGoal, replace=True)
+    assert isinstance(make_term({"type": "goal", "goal": [0.0, 0.0]}), OtherGoal)

@@ -247,17 +247,26 @@ def test_replay_cli_and_errors(point_mass_run, tmp_path, capsys):
 
 
 def test_replayers_are_found_through_the_scenario_registry(monkeypatch):
-    import dsrl_drake.runs.replay as replay
-    from dsrl_drake.runs import get_scenario
+    from dataclasses import make_dataclass
+
+    import dsrl_drake.runs.registry as registry
+    from dsrl_drake.runs import ScenarioRecord, get_scenario, register_scenario, scenario_names
     from dsrl_drake.runs.replayers import replay_digging, replay_point_mass, replay_reference
 
-    monkeypatch.setattr(replay, "_REPLAYERS", {})  # only the registry's records
+    scenario_names()  # load the built-in records, then work on a copy of the registry
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
     assert get_scenario("digging").replayer == "dsrl_drake.runs.replayers:replay_digging"
     assert replayer_for("point_mass") is replay_point_mass
     shipped = {k: v for k, v in replayers().items() if k in ("reference", "point_mass",
                                                               "digging")}
     assert shipped == {"reference": replay_reference, "point_mass": replay_point_mass,
                        "digging": replay_digging}
+    with pytest.raises(ValueError, match="no replayer for scenario type 'toy'"):
+        replayer_for("toy")
+    with pytest.raises(ValueError, match="unknown scenario type 'toy'"):
+        register_replayer("toy", replay_point_mass)  # replayers live on registry records
+    toy = make_dataclass("ToyScenario", [("type", str, "toy")])
+    register_scenario(ScenarioRecord(name="toy", config=toy, backend=lambda ctx: None))
     with pytest.raises(ValueError, match="no replayer for scenario type 'toy'"):
         replayer_for("toy")
     register_replayer("toy", "dsrl_drake.runs.replayers:replay_reference")  # by name

@@ -7,7 +7,6 @@ draws progress bars; the library functions it calls take plain arguments.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -23,6 +22,7 @@ def _parse_demos(text: str | None):
 
 
 def cmd_fit(args) -> int:
+    from dsrl_drake.core.io import write_json
     from dsrl_drake.demos.demonstrations import load_lasa
     from dsrl_drake.policies.gmr import GmrPolicy
 
@@ -34,7 +34,7 @@ def cmd_fit(args) -> int:
     demos.save(out.with_name(out.stem + "_demos.npz"))
     meta = dict(shape=args.shape, demos=_parse_demos(args.demos), components=args.components,
                 seed=args.seed, units=demos.units, scale=args.scale, n_samples=args.n_samples)
-    out.with_name(out.stem + ".json").write_text(json.dumps(meta, indent=2))
+    write_json(out.with_name(out.stem + ".json"), meta, indent=2, newline=False)
     print(f"wrote {out} ({policy})")
     return 0
 

@@ -24,9 +24,10 @@ from dsrl_drake.core.io import (
     write_text,
     write_with,
 )
-from dsrl_drake.core.lazy import lazy_exports
+from dsrl_drake.core.lazy import check_import_path, import_object, lazy_exports
 
 __all__ = ["ConfigError", "TaggedUnion", "as_float_array", "as_generator", "atomic_open",
-           "check_int", "check_positive", "dump_yaml", "from_dict", "jsonable", "lazy_exports",
+           "check_import_path", "check_int", "check_positive", "dump_yaml", "from_dict",
+           "import_object", "jsonable", "lazy_exports",
            "load_npz", "load_yaml", "parse_yaml", "to_dict", "write_bytes", "write_csv",
            "write_json", "write_npz", "write_text", "write_with"]

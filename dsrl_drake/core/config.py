@@ -24,7 +24,7 @@ import types
 import typing
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
+from typing import Annotated, Any, Union, get_args, get_origin
 
 import yaml
 
@@ -32,8 +32,6 @@ from dsrl_drake.core.io import write_text
 
 __all__ = ["ConfigError", "TaggedUnion", "YamlLoader", "dump_yaml", "from_dict", "load_yaml",
            "parse_yaml", "to_dict"]
-
-T = TypeVar("T")
 
 
 class ConfigError(ValueError):
@@ -182,7 +180,7 @@ def _coerce(value: Any, tp, where: str):
     return value
 
 
-def from_dict(cls: type[T], data: Any, where: str = "config") -> T:
+def from_dict[T](cls: type[T], data: Any, where: str = "config") -> T:
     """Build dataclass ``cls`` from ``data``; unknown keys and wrong types raise ConfigError."""
     if data is None:
         data = {}

@@ -108,9 +108,16 @@ def jsonable(v: Any) -> Any:
     return v
 
 
-def write_json(path: str | os.PathLike, data: Any, *, indent: int | None = 1) -> Path:
-    """Write ``jsonable(data)`` as JSON atomically; returns the path."""
-    return write_text(path, json.dumps(jsonable(data), indent=indent) + "\n")
+def write_json(path: str | os.PathLike, data: Any, *, indent: int | None = 1,
+               newline: bool = True, parents: bool = False) -> Path:
+    """Write ``jsonable(data)`` as JSON atomically; returns the path.
+
+    ``newline``: end the file with a newline; ``parents``: make the target's folder
+    (and its parents) first.
+    """
+    if parents:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+    return write_text(path, json.dumps(jsonable(data), indent=indent) + ("\n" if newline else ""))
 
 
 def write_npz(path: str | os.PathLike, **arrays: Any) -> Path:

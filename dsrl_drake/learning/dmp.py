@@ -15,7 +15,7 @@ this module adds what the engine :class:`~dsrl_drake.learning.pi2.Pi2Learner` ne
 - :func:`dmp_pi2_config`: Table 1's options, the gain weights bounded to
   ``[k_min, k_max]`` (:meth:`Dmp.param_bounds <dsrl_drake.policies.dmp.Dmp.param_bounds>`;
   as the gain basis is normalized, ``K_P`` stays in the same interval, Buchli note 3);
-- :class:`DmpProblem`, the small problem object :func:`dsrl_drake.runs.learning.train`
+- :class:`DmpProblem`, the small problem object :func:`dsrl_drake.runs.training.train`
   accepts.
 
 The cost terms of Buchli Eq. (23)-(25) are in :mod:`dsrl_drake.learning.costs.dmp`.
@@ -117,7 +117,7 @@ class DmpControl(StructuredControl):
 
 @dataclass
 class DmpProblem:
-    """What :func:`dsrl_drake.runs.learning.train` needs for the DMP family.
+    """What :func:`dsrl_drake.runs.training.train` needs for the DMP family.
 
     Attributes
     ----------

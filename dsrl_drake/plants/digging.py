@@ -38,6 +38,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from dsrl_drake.core.checks import as_float_array, as_generator, check_int, check_positive
+from dsrl_drake.core.io import write_npz
 from dsrl_drake.demos.demonstrations import Demonstrations
 
 __all__ = [
@@ -292,7 +293,6 @@ def save_digging_demos(path, demos: Demonstrations, goal: Sequence[float],
                        params: Sequence[ScoopParams], start: Sequence[float]):
     """Write the demos (``Demonstrations.save`` layout) plus the goal, start and teacher
     parameters (``teacher_<field>`` arrays), so :meth:`Demonstrations.load` still reads it."""
-    import os
     from pathlib import Path
 
     path = Path(path)
@@ -303,10 +303,7 @@ def save_digging_demos(path, demos: Demonstrations, goal: Sequence[float],
                   start=as_float_array("start", start, ndim=1, shape=(3,)))
     for name in asdict(ScoopParams()):
         arrays[f"teacher_{name}"] = np.array([getattr(p, name) for p in params])
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
-    return path
+    return write_npz(path, **arrays)
 
 
 @dataclass

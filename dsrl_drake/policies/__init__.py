@@ -6,48 +6,28 @@
   parameterization in :mod:`~dsrl_drake.policies.seds_parameterization`;
 - :mod:`~dsrl_drake.policies.dmp`: DMPs with gain schedules (Buchli Eq. (14)-(22));
 - :mod:`~dsrl_drake.policies.synthetic`: random policies for tests and examples.
+
+The names below are imported on first use (PEP 562), so ``import dsrl_drake.policies.gmr``
+does not import SEDS (and its ``scipy.optimize``).
 """
 
-from dsrl_drake.policies.dmp import DEFAULT_ALPHA_S, Dmp, DmpRollout, PhaseBasis, minimum_jerk
-from dsrl_drake.policies.gmm import (
-    ParamLayout,
-    control_matrix_from,
-    fit_gmm,
-    pack_theta,
-    unpack_theta,
-)
-from dsrl_drake.policies.gmr import PARAMETERIZATIONS, GmrPolicy, rollout
-from dsrl_drake.policies.seds import (
-    OBJECTIVES,
-    SedsResult,
-    check_seds_conditions,
-    fit_seds,
-    fit_seds_demos,
-    gmm_to_seds_A,
-    sym_max_eigenvalues,
-)
-from dsrl_drake.policies.synthetic import random_gmr_policy
+from __future__ import annotations
 
-__all__ = [
-    "DEFAULT_ALPHA_S",
-    "OBJECTIVES",
-    "PARAMETERIZATIONS",
-    "Dmp",
-    "DmpRollout",
-    "GmrPolicy",
-    "ParamLayout",
-    "PhaseBasis",
-    "SedsResult",
-    "check_seds_conditions",
-    "control_matrix_from",
-    "fit_gmm",
-    "fit_seds",
-    "fit_seds_demos",
-    "gmm_to_seds_A",
-    "minimum_jerk",
-    "pack_theta",
-    "random_gmr_policy",
-    "rollout",
-    "sym_max_eigenvalues",
-    "unpack_theta",
-]
+from dsrl_drake.core.lazy import lazy_exports
+
+#: Public name -> the module of this package that defines it.
+_EXPORTS: dict[str, str] = {
+    **dict.fromkeys(("DEFAULT_ALPHA_S", "Dmp", "DmpRollout", "PhaseBasis", "minimum_jerk"),
+                    "dmp"),
+    **dict.fromkeys(("ParamLayout", "control_matrix_from", "fit_gmm", "pack_theta",
+                     "unpack_theta"), "gmm"),
+    **dict.fromkeys(("PARAMETERIZATIONS", "GmrPolicy", "rollout"), "gmr"),
+    **dict.fromkeys(("OBJECTIVES", "SedsResult", "check_seds_conditions", "fit_seds",
+                     "fit_seds_demos", "gmm_to_seds_A", "sym_max_eigenvalues"), "seds"),
+    "random_gmr_policy": "synthetic",
+}
+
+__all__ = sorted(_EXPORTS)
+
+__getattr__, __dir__ = lazy_exports(
+    globals(), {name: f"{__name__}.{module}" for name, module in _EXPORTS.items()})

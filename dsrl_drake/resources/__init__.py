@@ -13,10 +13,11 @@ True
 from __future__ import annotations
 
 import importlib.util
+import os
 from pathlib import Path
 
-__all__ = ["RESOURCE_KINDS", "config_path", "package_root", "resource_dir", "resource_path",
-           "shipped_configs"]
+__all__ = ["RESOURCE_KINDS", "config_path", "package_root", "resolve_path", "resource_dir",
+           "resource_path", "shipped_configs"]
 
 #: The resource folders and the repository folder each one maps.
 RESOURCE_KINDS = ("models", "diagrams", "experiments", "data")
@@ -61,6 +62,26 @@ def resource_path(kind: str, *parts: str) -> Path:
     path = resource_dir(kind).joinpath(*parts)
     if not path.exists():
         raise FileNotFoundError(f"no shipped resource {kind}/{'/'.join(parts)} (looked at {path})")
+    return path
+
+
+def resolve_path(path: str | os.PathLike, base: str | os.PathLike | None = None) -> Path:
+    """Where a config's file path points: the one rule for run configs and scene YAMLs.
+
+    In order: an absolute path as it is; ``base / path`` (``base``: the config file's
+    folder) if that exists; ``path`` itself if it exists relative to the working
+    directory; ``package_root() / path`` (the shipped ``data/...``, ``diagrams/...``) if
+    that exists; else ``path`` as given, so the caller's "not found" error names it.
+    """
+    path = Path(path)
+    if path.is_absolute():
+        return path
+    if base is not None and (Path(base) / path).exists():
+        return Path(base) / path
+    if path.exists():
+        return path
+    if (package_root() / path).exists():
+        return package_root() / path
     return path
 
 

@@ -8,25 +8,27 @@ reset per rollout, looped by :func:`run_each`), and :class:`ProcessPoolBackend` 
 ``RayBackend`` (any backend, built once per worker from the picklable
 :class:`BackendSpec` its ``worker_spec()`` returns). This layer never imports a
 scenario.
+
+The names below are imported on first use (PEP 562); ``RayBackend`` imports ray then.
 """
 
-from dsrl_drake.rollouts.base import RolloutBackend, as_gmr_policy, check_thetas
-from dsrl_drake.rollouts.chunked import ChunkedBackend, RolloutStats
-from dsrl_drake.rollouts.numpy_backend import NumpyReferenceBackend
-from dsrl_drake.rollouts.parallel import ProcessPoolBackend
-from dsrl_drake.rollouts.runner import RunOutcome, mark_failed, run_each, situation_indices
-from dsrl_drake.rollouts.spec import BackendSpec
-from dsrl_drake.rollouts.worker import ChunkResult, WorkerBackend
+from __future__ import annotations
 
-__all__ = ["BackendSpec", "ChunkResult", "ChunkedBackend", "NumpyReferenceBackend",
-           "ProcessPoolBackend", "RayBackend", "RolloutBackend", "RolloutStats", "RunOutcome",
-           "WorkerBackend", "as_gmr_policy", "check_thetas", "mark_failed", "run_each",
-           "situation_indices"]
+from dsrl_drake.core.lazy import lazy_exports
 
+#: Public name -> the module of this package that defines it.
+_EXPORTS: dict[str, str] = {
+    **dict.fromkeys(("RolloutBackend", "as_gmr_policy", "check_thetas"), "base"),
+    **dict.fromkeys(("ChunkedBackend", "RolloutStats"), "chunked"),
+    "NumpyReferenceBackend": "numpy_backend",
+    "ProcessPoolBackend": "parallel",
+    "RayBackend": "ray_backend",
+    **dict.fromkeys(("RunOutcome", "mark_failed", "run_each", "situation_indices"), "runner"),
+    "BackendSpec": "spec",
+    **dict.fromkeys(("ChunkResult", "WorkerBackend"), "worker"),
+}
 
-def __getattr__(name):  # RayBackend imports ray lazily
-    if name == "RayBackend":
-        from dsrl_drake.rollouts.ray_backend import RayBackend
+__all__ = sorted(_EXPORTS)
 
-        return RayBackend
-    raise AttributeError(name)
+__getattr__, __dir__ = lazy_exports(
+    globals(), {name: f"{__name__}.{module}" for name, module in _EXPORTS.items()})

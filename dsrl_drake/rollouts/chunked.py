@@ -26,6 +26,7 @@ shared a pool with a crashing one is never reported failed. Counts are kept in
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -109,7 +110,7 @@ class Outcome:
     attributable: bool = True  # a "lost" task was the only one its worker death could hit
 
 
-class ChunkedBackend:
+class ChunkedBackend(ABC):
     """Chunking, retry and reassembly shared by the process pool and Ray backends.
 
     Subclasses provide :meth:`_execute` (run tasks on workers, report each
@@ -137,16 +138,19 @@ class ChunkedBackend:
         self._closed = False
 
     # -------------------------------------------------------------- subclass API
+    @abstractmethod
     def _execute(self, tasks: list[np.ndarray], thetas: np.ndarray, seeds: np.ndarray | None,
                  situations: np.ndarray | None, stats: RolloutStats, *,
                  serial: bool = False) -> list[Outcome]:
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def _info(self) -> dict[str, Any]:
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def _template(self) -> TrajectoryBatch:
-        raise NotImplementedError
+        ...
 
     # ------------------------------------------------------------------ public
     @property

@@ -51,7 +51,6 @@ class RunOutcome:
 def run_each(thetas: np.ndarray, n_situations: int,
              simulate: Callable[[int, int, np.ndarray], Mapping[str, Any]],
              shapes: Mapping[str, Sequence[int]], *,
-             keep: Sequence[str] = (),
              catch: tuple[type[BaseException], ...] = (ValueError, RuntimeError)) -> RunOutcome:
     """Simulate every rollout in every situation with one failure policy.
 
@@ -66,9 +65,6 @@ def run_each(thetas: np.ndarray, n_situations: int,
         (arrays of those shapes; extra keys are ignored).
     shapes : mapping name -> shape
         Per-rollout, per-situation shape of each output.
-    keep : sequence of str
-        Outputs left as they are when a rollout fails (e.g. a bed index that
-        says where it failed); every other output is NaN-filled.
     catch : tuple of exception types
         What counts as a failed rollout.
 
@@ -96,27 +92,24 @@ def run_each(thetas: np.ndarray, n_situations: int,
             for k, a in arrays.items():
                 a[r, s] = out[k]
     for k, a in arrays.items():
-        if k in keep:
-            continue
         bad = ~np.all(np.isfinite(a.reshape(N, -1)), axis=1) & ~failed
         for r in np.flatnonzero(bad):
             reasons[int(r)] = f"non-finite output {k!r}"
         failed |= bad
-    for k, a in arrays.items():
-        if k not in keep:
-            a[failed] = np.nan
+    for a in arrays.values():
+        a[failed] = np.nan
     return RunOutcome(arrays, failed, reasons)
 
 
-def mark_failed(tb: Any, keep: Sequence[str] = ()) -> Any:
+def mark_failed(tb: Any) -> Any:
     """Fail the rollouts of a ``TrajectoryBatch`` with non-finite values; NaN-fill all failed.
 
     For vectorized backends (which simulate every rollout at once): the same
-    policy as :func:`run_each` applied after the fact. ``keep`` names extras left
-    untouched. Returns ``tb`` (modified in place).
+    policy as :func:`run_each` applied after the fact (``x``, ``velocities``,
+    ``stiffness`` and the float extras). Returns ``tb`` (modified in place).
     """
     arrays = [a for a in (tb.x, tb.velocities, tb.stiffness) if a is not None]
-    arrays += [v for k, v in tb.extras.items() if k not in keep and isinstance(v, np.ndarray)
+    arrays += [v for v in tb.extras.values() if isinstance(v, np.ndarray)
                and v.dtype.kind == "f"]
     n = tb.x.shape[0]
     failed = np.zeros(n, bool) if tb.failed is None else np.asarray(tb.failed, bool).copy()
@@ -128,7 +121,8 @@ def mark_failed(tb: Any, keep: Sequence[str] = ()) -> Any:
     return tb
 
 
-def situation_indices(situations: Any, n_rollouts: int, n_situations: int) -> np.ndarray:
+def situation_indices(situations: Any, n_rollouts: int, n_situations: int, *,
+                      what: str = "situation") -> np.ndarray:
     """The situations each rollout runs in, ``(N, S)`` indices (the backends' ``situations=``).
 
     Parameters
@@ -137,6 +131,8 @@ def situation_indices(situations: Any, n_rollouts: int, n_situations: int) -> np
         None: every rollout in every situation (``S = n_situations``, in order);
         otherwise rollout ``r`` runs in situation ``situations[r]`` only (``S = 1``).
     n_rollouts, n_situations : int
+    what : str
+        What a situation is, for the errors (e.g. ``"bed"``: "... out of range (2 beds)").
 
     Returns
     -------
@@ -146,9 +142,9 @@ def situation_indices(situations: Any, n_rollouts: int, n_situations: int) -> np
         return np.broadcast_to(np.arange(n_situations), (n_rollouts, n_situations)).copy()
     idx = np.asarray(situations)
     if idx.shape != (n_rollouts,) or idx.dtype.kind not in "iu":
-        raise ValueError(f"situations must be {n_rollouts} integer situation indices, got "
+        raise ValueError(f"situations must be {n_rollouts} integer {what} indices, got "
                          f"{situations!r}")
     if np.any(idx < 0) or np.any(idx >= n_situations):
-        raise ValueError(f"situation indices {idx.tolist()} out of range ({n_situations} "
-                         "situations)")
+        raise ValueError(f"{what} indices {idx.tolist()} out of range ({n_situations} "
+                         f"{what}s)")
     return idx[:, None].astype(int)

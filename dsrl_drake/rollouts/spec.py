@@ -19,12 +19,12 @@ string (or passed as a callable) and imported in the worker.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from dsrl_drake.core.checks import check_int
+from dsrl_drake.core.lazy import check_import_path, import_object
 from dsrl_drake.rollouts.base import RolloutBackend
 
 __all__ = ["BackendSpec"]
@@ -63,16 +63,14 @@ class BackendSpec:
     def __post_init__(self) -> None:
         f = self.factory
         if isinstance(f, str):
-            module, sep, attr = f.partition(":")
-            if not sep or not module or not attr:
-                raise ValueError(f"factory must be 'module:function', got {f!r}")
+            check_import_path(f, "factory")
         elif callable(f):
             qual = getattr(f, "__qualname__", "")
             if not qual or "<" in qual or not getattr(f, "__module__", None):
                 raise ValueError(f"factory must be an importable top-level callable, got {f!r} "
                                  "(no lambdas or nested functions: workers import it by name)")
         else:
-            raise TypeError(f"factory must be a 'module:function' string or a callable, got "
+            raise TypeError(f"factory must be a 'package.module:attr' string or a callable, got "
                             f"{type(f).__name__}")
         if not isinstance(self.kwargs, Mapping):
             raise TypeError(f"kwargs must be a mapping, got {type(self.kwargs).__name__}")
@@ -93,18 +91,7 @@ class BackendSpec:
         """The factory callable (imported if given as a string)."""
         if callable(self.factory):
             return self.factory
-        module, _, attr = self.factory.partition(":")
-        try:
-            obj: Any = importlib.import_module(module)
-        except ImportError as exc:
-            raise ImportError(f"BackendSpec factory {self.factory!r}: cannot import "
-                              f"{module!r}: {exc}") from exc
-        for part in attr.split("."):
-            try:
-                obj = getattr(obj, part)
-            except AttributeError:
-                raise ImportError(f"BackendSpec factory {self.factory!r}: {module!r} has no "
-                                  f"attribute {attr!r}") from None
+        obj = import_object(self.factory, "BackendSpec factory")
         if not callable(obj):
             raise TypeError(f"BackendSpec factory {self.factory!r} is not callable")
         return obj

@@ -27,7 +27,7 @@ from dsrl_drake.runs.problem import (
     evaluate,
     load_demos,
 )
-from dsrl_drake.runs.protocols import ProtocolResult, merge, run_protocol, write_json
+from dsrl_drake.runs.protocols import ProtocolResult, merge, run_protocol
 from dsrl_drake.runs.registry import (
     BuildContext,
     ScenarioRecord,
@@ -75,5 +75,4 @@ __all__ = [
     "run_protocol",
     "scenario_names",
     "train",
-    "write_json",
 ]

@@ -17,7 +17,6 @@ import numpy as np
 from dsrl_drake.core.config import ConfigError, from_dict
 from dsrl_drake.plants.point_mass import PointMassConfig, Situation
 from dsrl_drake.runs.config import RunConfig, WallSpec
-from dsrl_drake.runs.paths import resolve_path
 from dsrl_drake.runs.registry import BuildContext, ScenarioRecord, register_scenario
 
 __all__ = ["DIGGING", "POINT_MASS", "REFERENCE", "DiggingScenario", "PointMassScenario",
@@ -186,16 +185,13 @@ class DiggingScenario:
 
 
 def _digging_check(cfg: RunConfig) -> None:
-    from dsrl_drake.scenarios.digging import DEFAULT_CONFIG_PATH, load_digging_config
+    from dsrl_drake.scenarios.digging import load_digging_config
 
     if cfg.backend != "drake":
         raise ConfigError("backend: the digging scenario runs in Drake only (backend: drake)")
-    src = cfg.scenario.digging
-    if src is None:
-        src = DEFAULT_CONFIG_PATH
-    elif isinstance(src, str):
-        src = resolve_path(src, cfg.base)
-    cfg.scenario.scene = load_digging_config(src)
+    # a scene path, or an inline scene's paths, resolve against the run config's folder
+    cfg.scenario.scene = load_digging_config(cfg.scenario.digging, base=cfg.base,
+                                             where="config.scenario.digging")
 
 
 def _digging_task(cfg: RunConfig):

@@ -142,6 +142,7 @@ class RunConfig:
     #: the folder relative config paths resolve against first (the config file's)
     base: Path | None = field(default=None, init=False, repr=False, compare=False)
     _data: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    _task: Task | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if self.n_updates < 1:
@@ -157,6 +158,15 @@ class RunConfig:
         from dsrl_drake.runs.registry import get_scenario
 
         return get_scenario(self.scenario.type)
+
+    def make_task(self) -> Task:
+        """The run's cost: ``Task.from_config(task)``, or with an empty ``task`` the
+        scenario's default task; built on the first call (by :func:`load_config`) and kept."""
+        if self._task is None:
+            record = self.record
+            self._task = Task.from_config(self.task) if self.task or record.default_task is None \
+                else record.default_task(self)
+        return self._task
 
 
 def load_config(source: str | os.PathLike | dict, base: str | os.PathLike | None = None
@@ -192,10 +202,7 @@ def load_config(source: str | os.PathLike | dict, base: str | os.PathLike | None
     if record.check is not None:
         record.check(cfg)
     try:
-        if cfg.task or record.default_task is None:
-            task = Task.from_config(cfg.task)
-        else:
-            task = record.default_task(cfg)
+        task = cfg.make_task()
     except (TypeError, ValueError) as exc:
         if isinstance(exc, ConfigError):
             raise

@@ -40,8 +40,14 @@ DEMO_ROLLOUTS = 4
 
 
 def _scene_mapping(scene: str | os.PathLike | Mapping | None, n_beds: int) -> dict:
-    """The scene config as plain data, its ``beds`` cut to the first ``n_beds``."""
-    from dsrl_drake.scenarios.digging import DEFAULT_CONFIG_PATH, load_digging_config
+    """The scene config as plain data, its ``beds`` cut to the first ``n_beds``.
+
+    A YAML file's relative paths are made absolute against its folder
+    (:func:`~dsrl_drake.scenarios.digging.rebase_scene_paths`), so the data keeps
+    meaning the same files; it is validated once, when the run config is loaded
+    (errors name ``config.scenario.digging``).
+    """
+    from dsrl_drake.scenarios.digging import DEFAULT_CONFIG_PATH, rebase_scene_paths
 
     if scene is None:
         scene = DEFAULT_CONFIG_PATH
@@ -51,13 +57,12 @@ def _scene_mapping(scene: str | os.PathLike | Mapping | None, n_beds: int) -> di
         path = Path(scene)
         if not path.is_file():
             raise FileNotFoundError(f"digging scene config not found: {path}")
-        data = load_yaml(path)
+        data = rebase_scene_paths(load_yaml(path), path.resolve().parent)
     beds = list(data.get("beds") or [])
     if not beds:
         raise ConfigError("scene.beds: the digging demo needs at least one settled bed (the "
                           "shipped scene lists data/digging/beds/bed_*.npz)")
     data["beds"] = [str(b) for b in beds[:n_beds]]
-    load_digging_config(data)  # validate (ConfigError naming the key)
     return data
 
 

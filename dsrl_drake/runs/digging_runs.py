@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from dsrl_drake.learning.costs import TrajectoryBatch
+from dsrl_drake.learning.costs import PayloadCost, TrajectoryBatch
 from dsrl_drake.learning.pi2 import Pi2Learner
 from dsrl_drake.runs.config import RunConfig
 from dsrl_drake.runs.rundir import RunDir
@@ -14,11 +14,11 @@ from dsrl_drake.runs.rundir import RunDir
 __all__ = ["digging_config", "evaluate_on_beds", "finalize_digging_run"]
 
 
-def digging_config(cfg: RunConfig, base: Any = None):
+def digging_config(cfg: RunConfig):
     """The :class:`~dsrl_drake.scenarios.digging.DiggingConfig` of a ``type: digging`` run.
 
-    Loaded (and validated) once, by :func:`dsrl_drake.runs.config.load_config`; ``base``
-    is accepted for compatibility and unused (the config's own folder was used).
+    Loaded (and validated) once, by :func:`dsrl_drake.runs.config.load_config`
+    (relative paths resolved against the config's own folder).
     """
     if cfg.scenario.type != "digging":
         raise ValueError(f"not a digging run (scenario.type {cfg.scenario.type!r})")
@@ -26,16 +26,17 @@ def digging_config(cfg: RunConfig, base: Any = None):
 
 
 def evaluate_on_beds(problem: Any, thetas: np.ndarray) -> tuple[TrajectoryBatch, dict]:
-    """Digging: every theta on every bed (rollout seeds 0..n_beds-1 select the beds).
+    """Digging: every theta on every bed (explicit per-rollout bed indices 0..n_beds-1).
 
-    Returns the batch (``n_thetas * n_beds`` rollouts, theta-major) and the cost
-    components ``(n_thetas, n_beds)`` (failed rollouts: NaN).
+    The beds are the backend's ``situations`` (one bed per rollout), so the result is
+    the same whatever the run's ``bed_mode``. Returns the batch (``n_thetas * n_beds``
+    rollouts, theta-major, ``S = 1``) and the cost components ``(n_thetas, n_beds)``
+    (failed rollouts: NaN).
     """
     thetas = np.atleast_2d(thetas)
     n_beds = len(digging_config(problem.config).beds)
     rep = np.repeat(thetas, n_beds, axis=0)
-    seeds = np.tile(np.arange(n_beds), thetas.shape[0])
-    tb = problem.backend.run(rep, seeds)
+    tb = problem.backend.run(rep, situations=np.tile(np.arange(n_beds), thetas.shape[0]))
     totals = problem.task.cost(tb).totals()
     out = {}
     for k, v in totals.items():
@@ -43,7 +44,7 @@ def evaluate_on_beds(problem: Any, thetas: np.ndarray) -> tuple[TrajectoryBatch,
         if tb.failed is not None:
             v[tb.failed] = np.nan
         out[k] = v.reshape(thetas.shape[0], n_beds)
-    term = next((t for t in problem.task.terms if hasattr(t, "payload")), None)
+    term = next((t for t in problem.task.terms if isinstance(t, PayloadCost)), None)
     out["payload"] = None if term is None else \
         np.asarray(term.payload(tb), float).reshape(thetas.shape[0], n_beds)
     return tb, out

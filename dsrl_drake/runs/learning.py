@@ -20,7 +20,7 @@ from dsrl_drake.core.config import load_yaml
 from dsrl_drake.core.io import jsonable
 from dsrl_drake.learning.pi2 import Pi2Learner
 from dsrl_drake.resources import config_path
-from dsrl_drake.runs.config import load_config
+from dsrl_drake.runs.config import RunConfig, load_config
 from dsrl_drake.runs.problem import Problem, build_problem, evaluate
 from dsrl_drake.runs.rundir import RunDir
 from dsrl_drake.runs.training import train
@@ -66,6 +66,16 @@ def run_learning(config: str | os.PathLike | dict | None = None, *,
         cfg = load_config(config)
         rundir = RunDir.create(out or cfg.out or Path("runs") / cfg.name, cfg.to_data())
     problem = build_problem(cfg)
+    try:
+        _learn(cfg, rundir, problem, progress, stop_after)
+    finally:  # a pool / Ray backend's workers end with the run
+        problem.backend.close()
+    return rundir.path
+
+
+def _learn(cfg: RunConfig, rundir: RunDir, problem: Problem,
+           progress: Callable[[int, int, dict], None] | None, stop_after: int | None) -> None:
+    """The updates of :func:`run_learning` (from its checkpoint, if any) and the finalize."""
     history: list[dict] = []
     if rundir.has_checkpoint():
         learner = problem.learner_from_state(rundir.load_checkpoint())
@@ -97,9 +107,8 @@ def run_learning(config: str | os.PathLike | dict | None = None, *,
     try:
         train(problem, [learner], cfg.n_updates, on_update=on_update)
     except _Stop:
-        return rundir.path
+        return
     finalize_run(rundir, problem, learner, history)
-    return rundir.path
 
 
 def finalize_run(rundir: RunDir | str | os.PathLike, problem: Problem, learner: Pi2Learner,

@@ -1,23 +1,11 @@
-"""Where a run config's file paths point (``policy.file``, ``policy.demos.file``, scenes)."""
+"""Where a run config's file paths point (``policy.file``, ``policy.demos.file``, scenes).
+
+The rule is :func:`dsrl_drake.resources.resolve_path` (shared with the scene YAMLs);
+re-exported here for the run layer.
+"""
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
-from dsrl_drake.resources import package_root
+from dsrl_drake.resources import resolve_path
 
 __all__ = ["resolve_path"]
-
-
-def resolve_path(file: str | os.PathLike, base: str | os.PathLike | None = None) -> Path:
-    """A config's file path: as given if absolute or present, else relative to ``base``
-    (the config file's folder), else to the shipped resources
-    (:func:`dsrl_drake.resources.package_root`); unresolved: as given."""
-    path = Path(file)
-    if path.is_absolute() or path.exists():
-        return path
-    for root in (base, package_root()):
-        if root is not None and (Path(root) / path).exists():
-            return Path(root) / path
-    return path

@@ -169,10 +169,8 @@ def build_problem(cfg: RunConfig, base: str | os.PathLike | None = None) -> Prob
     if base is not None and cfg.base is None:
         cfg.base = Path(base)
     base = cfg.base if base is None else Path(base)
-    record = cfg.record
     policy, demos = build_policy(cfg.policy, base)
-    task = Task.from_config(cfg.task) if cfg.task or record.default_task is None \
-        else record.default_task(cfg)
+    task = cfg.make_task()  # built once, by load_config
     backend = build_backend(cfg, policy, demos)
     return Problem(cfg, demos, policy, task, backend, build_sampler(cfg.exploration, policy),
                    cfg.pi2)

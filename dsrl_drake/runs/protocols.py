@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from dsrl_drake.core import io as core_io
 from dsrl_drake.core.config import load_yaml
-from dsrl_drake.core.io import jsonable, write_text
+from dsrl_drake.core.io import jsonable
 from dsrl_drake.runs.config import find_config, load_config
 from dsrl_drake.runs.problem import Problem, build_problem, evaluate
 from dsrl_drake.runs.training import train
@@ -26,7 +27,12 @@ __all__ = ["ProtocolResult", "merge", "run_protocol", "write_json"]
 
 @dataclass
 class ProtocolResult:
-    """Histories and final parameters of ``n_runs`` runs of one problem."""
+    """Histories and final parameters of ``n_runs`` runs of one problem.
+
+    The result owns ``problem.backend`` (callers re-run it, e.g. for the initial
+    policy's rollout): :meth:`close` it, or use the result as a context manager, to
+    end a pool / Ray backend's workers.
+    """
 
     problem: Problem
     seeds: list[int]
@@ -34,6 +40,16 @@ class ProtocolResult:
     thetas: np.ndarray  # (n_runs, P) final
     final_costs: dict  # component -> (n_runs,) of the final noiseless rollouts
     final_x: np.ndarray  # (n_runs, S, T+1, d) final noiseless trajectories
+
+    def close(self) -> None:
+        """Close the problem's backend (ends pool / Ray workers)."""
+        self.problem.backend.close()
+
+    def __enter__(self) -> ProtocolResult:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def curve(self, key: str) -> np.ndarray:
         """``(n_runs, n_updates)`` of a history key such as ``"via/noiseless"``."""
@@ -91,15 +107,19 @@ def run_protocol(config: dict | str | Path, n_runs: int, *, n_updates: int | Non
     cfg = load_config(data, base=base)
     problem = build_problem(cfg)
     seeds = [cfg.seed + i for i in range(n_runs)]
-    learners = [problem.make_learner(s) for s in seeds]
 
     def on_update(u, records):
         if progress is not None:
             progress(u + 1, cfg.n_updates)
 
-    histories = train(problem, learners, cfg.n_updates, on_update=on_update)
-    thetas = np.stack([lr.theta for lr in learners])
-    tb, costs = evaluate(problem, thetas)
+    try:
+        learners = [problem.make_learner(s) for s in seeds]
+        histories = train(problem, learners, cfg.n_updates, on_update=on_update)
+        thetas = np.stack([lr.theta for lr in learners])
+        tb, costs = evaluate(problem, thetas)
+    except BaseException:
+        problem.backend.close()  # the result (which owns the backend) is never returned
+        raise
     return ProtocolResult(problem, seeds, histories, thetas, costs, tb.x)
 
 
@@ -116,6 +136,4 @@ def merge(base: dict, upd: dict) -> dict:
 
 def write_json(path: str | Path, data: dict) -> Path:
     """Write a JSON summary atomically (``indent=1``, no trailing newline), making its folder."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return write_text(path, json.dumps(jsonable(data), indent=1))
+    return core_io.write_json(path, data, newline=False, parents=True)

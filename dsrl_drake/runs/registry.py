@@ -22,13 +22,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from dsrl_drake.core.lazy import check_import_path, import_object
+
 if TYPE_CHECKING:
     from dsrl_drake.demos.demonstrations import Demonstrations
     from dsrl_drake.policies.gmr import GmrPolicy
     from dsrl_drake.runs.config import RunConfig
 
-__all__ = ["BuildContext", "ScenarioRecord", "get_scenario", "import_object",
-           "register_scenario", "scenario_names"]
+__all__ = ["BuildContext", "ScenarioRecord", "get_scenario", "register_scenario",
+           "scenario_names"]
 
 
 @dataclass(frozen=True)
@@ -70,8 +72,9 @@ class ScenarioRecord:
     finalize : callable(RunDir, Problem, Pi2Learner, history) -> dict, optional
         Writes the final evaluation and ``summary.json`` of a finished run; default
         :func:`dsrl_drake.runs.learning.finalize_run`'s noiseless evaluation.
-    replayer : str, optional
-        ``"module:function"`` replaying a run directory (see :mod:`dsrl_drake.runs.replay`).
+    replayer : str or callable, optional
+        The function replaying a run directory, or its ``"package.module:function"``
+        (imported on first use); see :mod:`dsrl_drake.runs.replay`.
     cost_terms : mapping str -> str or type
         Cost-term types the scenario adds (``"module:Class"`` or the class),
         registered with :func:`dsrl_drake.learning.costs.register_term` on first use.
@@ -90,7 +93,7 @@ class ScenarioRecord:
     backend: Callable[[BuildContext], Any]
     worker_spec: Callable[[BuildContext], Any] | None = None
     finalize: Callable[..., dict] | None = None
-    replayer: str | None = None
+    replayer: str | Callable[..., Any] | None = None
     cost_terms: Mapping[str, str | type] = field(default_factory=dict)
     default_task: Callable[[RunConfig], Any] | None = None
     check: Callable[[RunConfig], None] | None = None
@@ -104,6 +107,11 @@ class ScenarioRecord:
             raise TypeError(f"ScenarioRecord {self.name!r}: config must be a dataclass type")
         if not callable(self.backend):
             raise TypeError(f"ScenarioRecord {self.name!r}: backend must be callable")
+        if isinstance(self.replayer, str):
+            check_import_path(self.replayer, f"ScenarioRecord {self.name!r}: replayer")
+        elif self.replayer is not None and not callable(self.replayer):
+            raise TypeError(f"ScenarioRecord {self.name!r}: replayer must be callable or "
+                            f"'package.module:attr', got {type(self.replayer).__name__}")
 
     def build_backend(self, ctx: BuildContext) -> Any:
         """The in-process backend."""
@@ -134,13 +142,18 @@ class ScenarioRecord:
 
         for type_name, cls in self.cost_terms.items():
             if isinstance(cls, str):
-                cls = import_object(cls)
+                cls = import_object(cls, f"scenario {self.name!r} cost term {type_name!r}")
             if TERM_TYPES.get(type_name) is not cls:
                 register_term(type_name, cls)
 
     def load_replayer(self) -> Callable[..., Any] | None:
-        """The replayer function (imported), or None."""
-        return None if self.replayer is None else import_object(self.replayer)
+        """The replayer function (imported if named by a string), or None."""
+        if self.replayer is None or callable(self.replayer):
+            return self.replayer
+        fn = import_object(self.replayer, f"the replayer of {self.name!r}")
+        if not callable(fn):
+            raise TypeError(f"the replayer of {self.name!r} is not callable: {fn!r}")
+        return fn
 
 
 _REGISTRY: dict[str, ScenarioRecord] = {}
@@ -149,9 +162,19 @@ _BUILTINS_LOADED = False
 
 def _load_builtins() -> None:
     global _BUILTINS_LOADED
-    if not _BUILTINS_LOADED:
-        _BUILTINS_LOADED = True
+    if _BUILTINS_LOADED:
+        return
+    # flagged only after a successful import, so a failing one raises again on the next
+    # look-up instead of being hidden as "unknown scenario type"; records registered by
+    # the failed import are dropped, so a retry does not hit "already registered"
+    before = dict(_REGISTRY)
+    try:
         importlib.import_module("dsrl_drake.runs.builtin_scenarios")
+    except BaseException:
+        _REGISTRY.clear()
+        _REGISTRY.update(before)
+        raise
+    _BUILTINS_LOADED = True
 
 
 def register_scenario(record: ScenarioRecord, *, replace: bool = False) -> ScenarioRecord:
@@ -171,24 +194,6 @@ def register_scenario(record: ScenarioRecord, *, replace: bool = False) -> Scena
     return record
 
 
-def import_object(path: str) -> Any:
-    """The object named ``"package.module:attr"`` (``attr`` may be dotted)."""
-    module, sep, attr = path.partition(":")
-    if not sep or not module or not attr:
-        raise ValueError(f"expected 'package.module:attr', got {path!r}")
-    try:
-        obj: Any = importlib.import_module(module)
-    except ImportError as exc:
-        raise ImportError(f"{path!r}: cannot import {module!r}: {exc}") from exc
-    for part in attr.split("."):
-        try:
-            obj = getattr(obj, part)
-        except AttributeError:
-            raise ImportError(f"{path!r}: module {module!r} has no attribute {attr!r}") \
-                from None
-    return obj
-
-
 def get_scenario(name: str) -> ScenarioRecord:
     """The record of scenario type ``name`` (registered, or ``"package.module:attr"``).
 
@@ -203,7 +208,7 @@ def get_scenario(name: str) -> ScenarioRecord:
     if rec is not None:
         return rec
     if ":" in name:
-        obj = import_object(name)
+        obj = import_object(name, "scenario type")
         if not isinstance(obj, ScenarioRecord):
             raise ValueError(f"{name!r} is a {type(obj).__name__}, not a ScenarioRecord")
         return obj

@@ -28,14 +28,15 @@ Sources, in order:
 Scenarios
 ---------
 A run is replayed by the replayer of its ``config.yaml``'s ``scenario.type``
-(:func:`replayer_for`): the one its scenario registry record names
-(``ScenarioRecord(replayer="package.module:function")``, imported on first use), or one
-registered with :func:`register_replayer`. The shipped ones (``point_mass``,
-``reference``, ``digging``) live in :mod:`dsrl_drake.runs.replayers`.
+(:func:`replayer_for`): the one its scenario registry record holds
+(``ScenarioRecord(replayer="package.module:function")``, imported on first use, or a
+callable). :func:`register_replayer` sets it on a registered record. The shipped ones
+(``point_mass``, ``reference``, ``digging``) live in :mod:`dsrl_drake.runs.replayers`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -45,6 +46,7 @@ import numpy as np
 
 from dsrl_drake.core.checks import check_int, check_positive
 from dsrl_drake.core.config import ConfigError
+from dsrl_drake.core.lazy import check_import_path
 from dsrl_drake.runs.rundir import RunDir
 
 __all__ = [
@@ -255,89 +257,69 @@ class ReplayRequest:
 
 
 Replayer = Callable[[ReplayRequest], Path]
-#: Replayers registered here, by scenario type: a callable or its ``"module:attr"``.
-#: The shipped scenario types name theirs in their registry record
-#: (:attr:`dsrl_drake.runs.registry.ScenarioRecord.replayer`).
-_REPLAYERS: dict[str, Replayer | str] = {}
-
-
-def _check_name(fn: str) -> str:
-    module, sep, attr = fn.partition(":")
-    if not sep or not module or not attr:
-        raise ValueError(f"a replayer name must be 'package.module:attr', got {fn!r}")
-    return fn
-
-
-def _record_replayer(scenario_type: str) -> str | None:
-    """The replayer named by the scenario registry's record of ``scenario_type``, or None."""
-    from dsrl_drake.runs.registry import get_scenario, scenario_names
-
-    if scenario_type not in scenario_names() and ":" not in scenario_type:
-        return None
-    return get_scenario(scenario_type).replayer
 
 
 def register_replayer(scenario_type: str, fn: Replayer | str, *, replace: bool = False) -> None:
-    """Register the replayer of runs whose ``scenario.type`` is ``scenario_type``.
+    """Set the replayer of the registered scenario type ``scenario_type``.
 
-    A scenario type registered with :func:`dsrl_drake.runs.registry.register_scenario`
-    names its replayer in its record (``ScenarioRecord.replayer``) and needs no call
-    here; this registers one for a type without (or, with ``replace``, overrides it).
+    The replayer is stored on the type's registry record (``ScenarioRecord.replayer``,
+    :mod:`dsrl_drake.runs.registry`), the one place replayers live; a record that
+    names its replayer needs no call here.
 
     Parameters
     ----------
     scenario_type : str
+        A type registered with :func:`dsrl_drake.runs.registry.register_scenario`.
     fn : callable(ReplayRequest) -> Path, or str
         The replayer, or its qualified name ``"package.module:function"`` (imported
         when a run of that type is first replayed).
     replace : bool
-        Replace an existing replayer instead of raising ``ValueError``.
+        Replace the record's replayer instead of raising ``ValueError`` when it has one.
     """
+    from dsrl_drake.runs.registry import get_scenario, register_scenario
+
     if not isinstance(scenario_type, str) or not scenario_type:
         raise TypeError(f"scenario_type must be a non-empty str, got {scenario_type!r}")
     if isinstance(fn, str):
-        _check_name(fn)
+        check_import_path(fn, "a replayer name")
     elif not callable(fn):
-        raise TypeError(f"fn must be callable or 'module:attr', got {type(fn).__name__}")
-    if not replace and (scenario_type in _REPLAYERS
-                        or _record_replayer(scenario_type) is not None):
+        raise TypeError(f"fn must be callable or 'package.module:attr', got "
+                        f"{type(fn).__name__}")
+    rec = get_scenario(scenario_type)
+    if rec.name != scenario_type:
+        raise ValueError(f"{scenario_type!r} is a qualified name: name its replayer in the "
+                         "record (ScenarioRecord(replayer=...))")
+    if rec.replayer is not None and not replace:
         raise ValueError(f"a replayer for {scenario_type!r} is already registered; pass "
                          "replace=True")
-    _REPLAYERS[scenario_type] = fn
+    register_scenario(dataclasses.replace(rec, replayer=fn), replace=True)
 
 
 def replayer_for(scenario_type: str) -> Replayer:
-    """The replayer of ``scenario_type``: registered here, else its registry record's.
+    """The replayer of ``scenario_type``: its registry record's, imported if named.
 
-    Raises ``ValueError`` naming the known types if there is none.
+    Raises ``ValueError`` naming the types with a replayer if there is none.
     """
-    from dsrl_drake.runs.registry import import_object
+    from dsrl_drake.runs.registry import get_scenario, scenario_names
 
-    fn = _REPLAYERS.get(scenario_type)
+    known = scenario_type in scenario_names() or ":" in scenario_type
+    fn = get_scenario(scenario_type).load_replayer() if known else None
     if fn is None:
-        fn = _record_replayer(scenario_type)
-    if fn is None:
-        raise ValueError(f"no replayer for scenario type {scenario_type!r} (known: "
-                         f"{sorted(replayers(resolve=False))}); name one in its "
-                         "ScenarioRecord(replayer='module:attr') or register it with "
+        raise ValueError(f"no replayer for scenario type {scenario_type!r} "
+                         f"({'its record names none' if known else 'not a registered type'};"
+                         f" with a replayer: {sorted(replayers(resolve=False))}); name one in "
+                         "its ScenarioRecord(replayer='package.module:attr') or set it with "
                          "dsrl_drake.runs.replay.register_replayer")
-    if isinstance(fn, str):
-        fn = import_object(_check_name(fn))
-        if not callable(fn):
-            raise TypeError(f"the replayer of {scenario_type!r} is not callable: {fn!r}")
     return fn
 
 
 def replayers(*, resolve: bool = True) -> dict[str, Replayer | str]:
-    """Every scenario type with a replayer (a new dict; ``resolve``: imported callables)."""
+    """Every registered scenario type with a replayer (a new dict; ``resolve``: imported)."""
     from dsrl_drake.runs.registry import get_scenario, scenario_names
 
-    out: dict[str, Replayer | str] = {}
-    for name in scenario_names():
-        if get_scenario(name).replayer is not None:
-            out[name] = get_scenario(name).replayer
-    out.update(_REPLAYERS)
-    return {k: replayer_for(k) for k in out} if resolve else out
+    records = [get_scenario(name) for name in scenario_names()]
+    return {rec.name: rec.load_replayer() if resolve else rec.replayer
+            for rec in records if rec.replayer is not None}
 
 
 def replay_run(run_dir: str | os.PathLike, update: int | None = None,

@@ -103,7 +103,12 @@ def _draw_walls(meshcat, prefix: str, walls, offset: np.ndarray, z: float) -> No
 
 
 def _problem(req: ReplayRequest):
-    """Problem of the run, with the run's stored initial policy where there is one."""
+    """``(cfg, problem)`` of the run, rebuilt in process (no pool) from its ``config.yaml``.
+
+    The problem's policy is refitted from the config (as the run fitted it); a replayer
+    that needs the run's stored ``policy_initial.npz`` loads it itself. Raises
+    ``ValueError`` (the backend closed) if that policy's size differs from the theta's.
+    """
     from dsrl_drake.runs.config import load_config
     from dsrl_drake.runs.problem import build_problem
 
@@ -255,7 +260,7 @@ def replay_digging(req: ReplayRequest) -> Path:
     if policy.n_params != req.theta.size:
         raise ValueError(f"theta has {req.theta.size} parameters, the run's policy "
                          f"{policy.n_params}: config.yaml no longer builds the run's policy")
-    dcfg = digging_config(cfg, req.run_dir)
+    dcfg = digging_config(cfg)
     b, bed_path, bed = _digging_bed(dcfg, req.bed)
     bed.check(dcfg)
     out: dict[str, Any] = {}

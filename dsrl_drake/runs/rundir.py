@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from dsrl_drake.core.config import dump_yaml, load_yaml
-from dsrl_drake.core.io import jsonable, load_npz, write_csv, write_npz, write_text, write_with
+from dsrl_drake.core.io import jsonable, load_npz, write_csv, write_json, write_npz
 
 __all__ = ["RunDir", "load_thetas", "package_versions"]
 
@@ -47,10 +47,6 @@ def package_versions() -> dict[str, str | None]:
         except importlib.metadata.PackageNotFoundError:
             out[dist] = None
     return out
-
-
-def _dumps(data: Any) -> str:
-    return json.dumps(jsonable(data), indent=1)
 
 
 class RunDir:
@@ -100,7 +96,7 @@ class RunDir:
                                   f"`dsrl learn --resume {rd.path}` or choose another --out")
         rd.path.mkdir(parents=True, exist_ok=True)
         dump_yaml(config_data, rd.file(cls.CONFIG))
-        write_text(rd.file(cls.VERSIONS), _dumps(package_versions()))
+        write_json(rd.file(cls.VERSIONS), package_versions(), newline=False)
         return rd
 
     @classmethod
@@ -167,7 +163,7 @@ class RunDir:
     # ----------------------------------------------------------------- history
     def write_history(self, history: list[dict]) -> None:
         """history.json and history.csv (one row per update)."""
-        write_text(self.file(self.HISTORY_JSON), _dumps(history))
+        write_json(self.file(self.HISTORY_JSON), history, newline=False)
         if history:
             write_csv(self.file(self.HISTORY_CSV), history)
 
@@ -199,7 +195,7 @@ class RunDir:
 
     def save_demos(self, demos) -> Path:
         """Write the demonstrations (``demos.npz``)."""
-        return write_with(self.file(self.DEMOS), demos.save)
+        return demos.save(self.file(self.DEMOS))  # Demonstrations.save writes atomically
 
     def demos(self):
         """The stored demonstrations, or None."""
@@ -211,8 +207,8 @@ class RunDir:
     # ----------------------------------------------------------------- outputs
     def write_summary(self, summary: dict) -> Path:
         """``summary.json`` (the package versions added under ``versions``)."""
-        return write_text(self.file(self.SUMMARY),
-                          _dumps({**summary, "versions": package_versions()}))
+        return write_json(self.file(self.SUMMARY), {**summary, "versions": package_versions()},
+                          newline=False)
 
     def load_summary(self) -> dict:
         """``summary.json`` of a finished run."""

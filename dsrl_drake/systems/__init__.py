@@ -27,7 +27,7 @@ Port table (shared by every scenario, see ``DESIGN.md``):
 from dsrl_drake.systems.cartesian_impedance import CartesianImpedanceController
 from dsrl_drake.systems.disturbances import DivergentForceField, HalfPlaneForce, ViscousDamping
 from dsrl_drake.systems.dmp import DmpSystem
-from dsrl_drake.systems.fixtures import DetentTorque, HingeFriction
+from dsrl_drake.systems.fixtures import DetentTorque, HingeFriction, JointTorqueSystem
 from dsrl_drake.systems.gmr_policy import GmrPolicySystem, output_port_name
 from dsrl_drake.systems.impedance import VariableImpedanceController
 from dsrl_drake.systems.reference_integrator import DEFAULT_STATE_NAMES, ReferenceIntegrator
@@ -36,7 +36,7 @@ from dsrl_drake.systems.variable_gain_pd import VariableGainPdController
 from dsrl_drake.systems.wrench_sensor import WeldWrenchSensor
 
 __all__ = ["DEFAULT_STATE_NAMES", "CartesianImpedanceController", "DetentTorque",
-           "DivergentForceField", "DmpSystem", "GmrPolicySystem", "HalfPlaneForce", "HingeFriction",
-           "ReferenceIntegrator", "ReferenceSource",
+           "DivergentForceField", "DmpSystem", "GmrPolicySystem", "HalfPlaneForce",
+           "HingeFriction", "JointTorqueSystem", "ReferenceIntegrator", "ReferenceSource",
            "VariableGainPdController", "VariableImpedanceController", "ViscousDamping",
            "WeldWrenchSensor", "output_port_name"]

@@ -86,7 +86,8 @@ class _StateForceSystem(LeafSystem):
         return float(own_context(self, context).get_numeric_parameter(index).GetAtIndex(0))
 
     def _calc_force(self, context: Context, output: BasicVector) -> None:  # pragma: no cover
-        raise NotImplementedError
+        # what each disturbance defines (LeafSystem's metaclass excludes abc.ABCMeta)
+        raise NotImplementedError(f"{type(self).__name__} must define _calc_force")
 
 
 class _Switchable(_StateForceSystem):

@@ -13,11 +13,14 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from dsrl_drake.plants.fixtures import detent_torque, regularized_coulomb
 
-__all__ = ["DetentTorque", "HingeFriction"]
+__all__ = ["DetentTorque", "HingeFriction", "JointTorqueSystem"]
 
 
-class _JointTorque(LeafSystem):
+class JointTorqueSystem(LeafSystem):
     """A torque on one joint from its state, as a plant applied-generalized-force vector.
+
+    The base of the fixtures below; subclass it with your own :meth:`torque` for
+    another passive joint (a spring, a ratchet, ...).
 
     Input ``state`` (2,): ``[psi, psi_dot]`` of the fixture's joint; output
     ``generalized_force`` (nv,): :meth:`torque` of that state at velocity index
@@ -30,8 +33,13 @@ class _JointTorque(LeafSystem):
         self._in = self.DeclareVectorInputPort("state", 2)
         self.DeclareVectorOutputPort("generalized_force", self.nv, self._calc)
 
-    def torque(self, state: np.ndarray) -> float:  # pragma: no cover
-        raise NotImplementedError
+    def torque(self, state: np.ndarray) -> float:
+        """The joint torque at ``state = [psi, psi_dot]``: what a subclass defines.
+
+        (LeafSystem's metaclass does not combine with ``abc.ABCMeta``, so this base
+        raises instead of being an ``abstractmethod``.)
+        """
+        raise NotImplementedError(f"{type(self).__name__} must define torque(state)")
 
     def _calc(self, context, out: BasicVector) -> None:
         f = np.zeros(self.nv)
@@ -39,7 +47,7 @@ class _JointTorque(LeafSystem):
         out.SetFromVector(f)
 
 
-class DetentTorque(_JointTorque):
+class DetentTorque(JointTorqueSystem):
     """Detent torque on one joint as a plant applied-generalized-force vector.
 
     Input ``state`` (2,): ``[psi, psi_dot]`` of the switch instance; output
@@ -56,7 +64,7 @@ class DetentTorque(_JointTorque):
         return detent_torque(state[0], self.psi0, self.tau_b)
 
 
-class HingeFriction(_JointTorque):
+class HingeFriction(JointTorqueSystem):
     """Regularized Coulomb torque on one joint as an applied-generalized-force vector.
 
     Input ``state`` (2,) ``[psi, omega]``; output (nv,) with

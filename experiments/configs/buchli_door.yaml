@@ -1,6 +1,7 @@
 # Buchli Sec. 5.2.2 (Figs 11-12) on the iiwa (models/iiwa14_primitive.sdf; Buchli's CBi
 # left arm, 7 DOF): push open a hinged door (models/door.sdf) whose hinge has a
-# regularized-Coulomb static friction (dsrl_drake/switch_door.py HingeFriction).
+# regularized-Coulomb static friction (dsrl_drake.systems.fixtures.HingeFriction; the
+# torque law is dsrl_drake.plants.fixtures.regularized_coulomb).
 # PI² learns the 7 DMP references and the 7 gain schedules together.
 # Run: python experiments/buchli_door.py [--runs R --updates U]
 # Units: rad, s, Nm, Nm/rad.

@@ -1,6 +1,7 @@
 # Buchli Sec. 5.2.1 (Figs 9-10): the 3-DOF Phantom-shaped arm (models/phantom_3dof.sdf)
 # flips a light switch (models/light_switch.sdf + a double-well detent torque,
-# dsrl_drake/switch_door.py) by contact; PI² learns the gain schedules only.
+# dsrl_drake.systems.fixtures.DetentTorque of dsrl_drake.plants.fixtures.detent_torque)
+# by contact; PI² learns the gain schedules only.
 # Run: python experiments/buchli_switch.py [--runs R --updates U]
 #
 # Units: rad, s, Nm, Nm/rad (K_P = joint stiffness of Buchli Eq. (20), damping

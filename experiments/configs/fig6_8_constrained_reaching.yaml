@@ -4,7 +4,7 @@
 #   goal (0, 0); walls left [-1.2,-1.0]x[-1.2,0.8], right [1.0,1.2]x[-1.2,0.8],
 #   bottom [-1.2,1.2]x[-1.2,-1.0]; start (-3.5, -3.0).
 # The minimal path length (the 8.815 of App. B) recomputed for this geometry with
-# dsrl_drake.tasks.min_path_length is 5.9225 (see the experiment's summary).
+# dsrl_drake.learning.costs.min_path_length is 5.9225 (see the experiment's summary).
 name: fig6_8_constrained_reaching
 units: unit-less
 seed: 0

@@ -35,7 +35,7 @@ n_seeds: 2
 seed: 0                                     # learner of seed i: seed + i (both families)
 platforms:
   # ---------------------------------------------------------------- point mass (Rey Sec. 5)
-  # mm, s, kg, mN, N/m (= mN/mm); the plant of dsrl_drake.impedance (m = 0.1 kg, c = 0.1).
+  # mm, s, kg, mN, N/m (= mN/mm); the plant of dsrl_drake.plants.point_mass (m = 0.1 kg, c = 0.1).
   - name: point_mass
     kind: point_mass
     length_unit: mm

@@ -16,6 +16,7 @@ Every term type of the package registers itself here (:func:`register_term`) whe
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -97,14 +98,15 @@ def trajectory_signal(traj: TrajectoryBatch, name: str) -> np.ndarray:
 
 
 # --------------------------------------------------------------------- terms
-class CostTerm:
+class CostTerm(ABC):
     """Base class: ``kind`` is ``"step"`` or ``"terminal"``."""
 
     kind: str = "step"
     name: str = ""
 
-    def __call__(self, traj: TrajectoryBatch) -> np.ndarray:  # (..., S, n_steps) or (..., S)
-        raise NotImplementedError
+    @abstractmethod
+    def __call__(self, traj: TrajectoryBatch) -> np.ndarray:
+        """The term's cost: ``(..., S, n_steps)`` for a step term, ``(..., S)`` terminal."""
 
 
 # ----------------------------------------------------------------------- task
@@ -183,10 +185,20 @@ class Task:
 TERM_TYPES: dict[str, type] = {}
 
 
-def register_term(type_name: str, cls: type) -> None:
+def register_term(type_name: str, cls: type, *, replace: bool = False) -> None:
     """Make a cost term class (a dataclass subclass of :class:`CostTerm`) available to
-    :func:`make_term` and :meth:`Task.from_config` as ``{type: type_name, ...}``."""
-    TERM_TYPES[str(type_name)] = cls
+    :func:`make_term` and :meth:`Task.from_config` as ``{type: type_name, ...}``.
+
+    Registering the same class again is a no-op; a different class under a taken name
+    raises ``ValueError`` unless ``replace``.
+    """
+    type_name = str(type_name)
+    old = TERM_TYPES.get(type_name)
+    if old is not None and old is not cls and not replace:
+        raise ValueError(f"cost term type {type_name!r} is already registered "
+                         f"({old.__module__}.{old.__qualname__}); pass replace=True to "
+                         "replace it")
+    TERM_TYPES[type_name] = cls
 
 
 def make_term(spec: dict) -> CostTerm:

@@ -10,6 +10,7 @@ computed from either kind, for the control cost and the time-averaged update ali
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -106,7 +107,7 @@ def time_chunks(control_matrix, states: np.ndarray, n_params: int, *, whole: boo
         yield t0, t1, states[:, :, t0:t1]
 
 
-class StateProjection:
+class StateProjection(ABC):
     """``M eps``, the control cost and the basis activations at a batch of states.
 
     Built by :func:`project_states`. ``ok (...)`` marks usable states (finite, with a
@@ -117,14 +118,17 @@ class StateProjection:
     ok: np.ndarray
     xs: np.ndarray
 
+    @abstractmethod
     def _control_terms(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        raise NotImplementedError
+        """``((G theta) * y (..., o), y.(A y) (...))``: the parts of :meth:`control_cost`."""
 
+    @abstractmethod
     def _noise(self) -> np.ndarray:
-        raise NotImplementedError
+        """``M eps`` at every state."""
 
+    @abstractmethod
     def _activation(self, basis_activation) -> np.ndarray:
-        raise NotImplementedError
+        """The basis activation of every parameter at every state."""
 
     def control_cost(self, theta: np.ndarray, theta_quad: float) -> np.ndarray:
         """``Upsilon = (theta + M eps)^T R (theta + M eps)`` (Rey Alg. 1 line 16), ``(...)``.

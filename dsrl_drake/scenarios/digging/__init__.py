@@ -38,7 +38,7 @@ from dsrl_drake.scenarios.digging.config import (
     TeacherConfig,
     as_digging_config,
     load_digging_config,
-    resolve_scene_path,
+    rebase_scene_paths,
 )
 from dsrl_drake.scenarios.digging.diagram import (
     DiggingDiagram,
@@ -84,7 +84,7 @@ __all__ = [
     "initial_policy",
     "load_beds",
     "load_digging_config",
-    "resolve_scene_path",
+    "rebase_scene_paths",
     "settle_bed",
     "solve_tool_pose",
     "tool_pose",

@@ -23,14 +23,10 @@ import numpy as np
 from dsrl_drake.learning.costs import TrajectoryBatch
 from dsrl_drake.policies.gmr import GmrPolicy
 from dsrl_drake.rollouts.base import check_thetas
-from dsrl_drake.rollouts.runner import run_each
+from dsrl_drake.rollouts.runner import run_each, situation_indices
 from dsrl_drake.rollouts.spec import BackendSpec
 from dsrl_drake.scenarios.digging.beds import Bed, load_beds
-from dsrl_drake.scenarios.digging.config import (
-    DiggingConfig,
-    as_digging_config,
-    load_digging_config,
-)
+from dsrl_drake.scenarios.digging.config import DiggingConfig, as_digging_config
 from dsrl_drake.scenarios.digging.diagram import build_digging_diagram
 
 __all__ = ["BED_MODES", "DiggingBackend", "build_digging_backend", "digging_backend_spec"]
@@ -63,7 +59,7 @@ class DiggingBackend:
     ``cpu_time`` (N, S) (s). A rollout that raises inside the simulator or comes back
     non-finite is ``failed`` (:func:`~dsrl_drake.rollouts.runner.run_each`: its logs
     NaN-filled, ``bed`` and ``empty_weight`` kept; the reasons of the last call in
-    :attr:`last_failures`). ``task`` is the matching Eq. (35) cost.
+    :attr:`last_reasons`). ``task`` is the matching Eq. (35) cost.
     """
 
     def __init__(self, policy: GmrPolicy, cfg: DiggingConfig | Mapping | str | None = None,
@@ -71,7 +67,7 @@ class DiggingBackend:
                  bed_mode: str = "seed", meshcat: Any = None) -> None:
         if not isinstance(policy, GmrPolicy):
             raise TypeError(f"policy must be a GmrPolicy, got {type(policy).__name__}")
-        self.cfg = load_digging_config(cfg)
+        self.cfg = as_digging_config(cfg)
         if bed_mode not in BED_MODES:
             raise ValueError(f"bed_mode must be one of {BED_MODES}, got {bed_mode!r}")
         self.bed_mode = bed_mode
@@ -79,7 +75,7 @@ class DiggingBackend:
         self.beds = [b if isinstance(b, Bed) else load_beds([b])[0] for b in beds]
         if not self.beds:
             raise ValueError("DiggingBackend needs at least one bed (cfg.beds or beds=)")
-        for b in self.beds:
+        for b in self.beds:  # once here: DiggingDiagram.reset does not check again
             b.check(self.cfg)
         self.policy = policy
         self.n_params = policy.n_params
@@ -87,7 +83,7 @@ class DiggingBackend:
         self.n_steps = self.cfg.n_steps
         self.handle = build_digging_diagram(policy, self.cfg, meshcat=meshcat)
         self.task = self.cfg.task(self.handle.empty_weight)
-        self.last_failures: dict[int, str] = {}
+        self.last_reasons: dict[int, str] = {}
 
     @property
     def n_beds(self) -> int:
@@ -102,14 +98,7 @@ class DiggingBackend:
     def bed_indices(self, n: int, seeds: Any = None, situations: Any = None) -> np.ndarray:
         """Bed index per rollout and situation, (n, S) (module docstring)."""
         if situations is not None:
-            idx = np.asarray(situations)
-            if idx.shape != (n,) or idx.dtype.kind not in "iu":
-                raise ValueError(f"situations must be {n} integer bed indices, got "
-                                 f"{situations!r}")
-            if np.any(idx < 0) or np.any(idx >= self.n_beds):
-                raise ValueError(f"situations (bed indices) {idx.tolist()} out of range "
-                                 f"({self.n_beds} beds)")
-            return idx[:, None].astype(int)
+            return situation_indices(situations, n, self.n_beds, what="bed")
         if self.bed_mode == "all":
             return np.broadcast_to(np.arange(self.n_beds), (n, self.n_beds)).copy()
         if seeds is None:
@@ -138,10 +127,10 @@ class DiggingBackend:
                   "stiffness": (n, 1), "wrench": (n + 1, 6), "wall_time": (),
                   "cpu_time": ()}
         res = run_each(thetas, S, simulate, shapes)
-        self.last_failures = res.reasons
+        self.last_reasons = res.reasons
         a = res.arrays
-        # ``bed`` and ``empty_weight`` describe the rollout (known before it runs), so a
-        # failed rollout keeps them, as run_each's ``keep`` would for simulated outputs.
+        # ``bed`` and ``empty_weight`` describe the rollout (known before it runs, even for
+        # one never simulated), so a failed rollout keeps them.
         return TrajectoryBatch(
             x=a["x"], dt=self.dt, policy_states=a["xi_ref"][:, :, :-1, :2].copy(),
             stiffness=a["stiffness"], velocities=a["velocities"], failed=res.failed,

@@ -22,11 +22,8 @@ from pydrake.systems.framework import Context, DiagramBuilder
 
 from dsrl_drake.core.checks import check_int
 from dsrl_drake.core.io import load_npz, write_npz
-from dsrl_drake.scenarios.digging.config import (
-    DiggingConfig,
-    as_digging_config,
-    resolve_scene_path,
-)
+from dsrl_drake.resources import resolve_path
+from dsrl_drake.scenarios.digging.config import DiggingConfig, as_digging_config
 from dsrl_drake.scenarios.digging.scene import Scene, add_scene, solve_tool_pose
 from dsrl_drake.scenarios.models import GRAVEL_BOX_INNER, GRAVEL_BOX_POSITION, make_control_plant
 
@@ -99,12 +96,11 @@ class Bed:
 
 def load_beds(paths: Sequence[str | os.PathLike], cfg: DiggingConfig | None = None
               ) -> list[Bed]:
-    """Load beds (absolute or :func:`~dsrl_drake.resources.package_root`-relative paths;
-    a scene YAML's own relative paths were made absolute when it was loaded), checked
-    against ``cfg``."""
+    """Load beds (paths by :func:`~dsrl_drake.resources.resolve_path`; a scene YAML's own
+    relative paths were made absolute when it was loaded), checked against ``cfg``."""
     beds = []
     for p in paths:
-        bed = Bed.load(resolve_scene_path(p))
+        bed = Bed.load(resolve_path(p))
         if cfg is not None:
             bed.check(cfg)
         beds.append(bed)

@@ -8,9 +8,11 @@ for the project's sections, Drake's ``yaml_load_typed`` for the plant's
 (:meth:`DiggingConfig.validate`). A :class:`DiggingConfig` is accepted as it is by the
 builders of this subpackage, which do not check it again.
 
-Paths in a scene YAML (``plant.directives``, ``beds``, ``demos``) resolve against the
-YAML file's own folder first, then against :func:`dsrl_drake.resources.package_root`
-(the shipped ``data/digging/...`` and ``diagrams/...`` paths).
+Paths in a scene YAML (``plant.directives``, ``beds``, ``demos``) resolve by
+:func:`dsrl_drake.resources.resolve_path` (the rule run configs use): the YAML file's own
+folder first (such paths are made absolute at load), then the working directory, then
+:func:`dsrl_drake.resources.package_root` (the shipped ``data/digging/...`` and
+``diagrams/...`` paths).
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from dsrl_drake.plants.digging import (
     teacher_demos,
     teacher_params,
 )
-from dsrl_drake.resources import package_root, resource_path
+from dsrl_drake.resources import resolve_path, resource_path
 from dsrl_drake.scenarios.digging.plant_config import (
     CONTACT_APPROXIMATIONS,
     CONTACT_MODELS,
@@ -60,7 +62,7 @@ __all__ = [
     "TeacherConfig",
     "as_digging_config",
     "load_digging_config",
-    "resolve_scene_path",
+    "rebase_scene_paths",
 ]
 
 #: The shipped scenario config and its smoke variant (tests).
@@ -69,17 +71,6 @@ SMOKE_CONFIG_PATH = resource_path("diagrams", "digging_scenario_smoke.yaml")
 PEBBLE_JOINTS = ("planar", "free")
 #: The config keys holding file paths (resolved against the YAML's folder first).
 _PATH_KEYS = (("plant", "directives"), ("demos",), ("beds",))
-
-
-def resolve_scene_path(path: str | os.PathLike, base: str | os.PathLike | None = None) -> Path:
-    """A scene path as an absolute path: itself if absolute, else ``base / path`` if that
-    exists, else ``package_root() / path`` (the shipped resources)."""
-    p = Path(path)
-    if p.is_absolute():
-        return p
-    if base is not None and (Path(base) / p).exists():
-        return (Path(base) / p).resolve()
-    return package_root() / p
 
 
 # ======================================================================= sections
@@ -312,7 +303,8 @@ class DiggingConfig:
         :class:`EpisodeConfig`, :class:`PolicyConfig`, :class:`TeacherConfig`.
     beds : list of str
         Bed files, default of the backend: absolute, or relative to the scene YAML's
-        folder or to :func:`~dsrl_drake.resources.package_root` (``data/digging/...``).
+        folder, the working directory or :func:`~dsrl_drake.resources.package_root`
+        (``data/digging/...``), in that order (:func:`~dsrl_drake.resources.resolve_path`).
     demos : str
         Demonstrations file (same resolution).
     name : str
@@ -368,7 +360,7 @@ class DiggingConfig:
         raw = {} if data is None else data
         if not isinstance(raw, Mapping):
             raise ConfigError(f"{where}: expected a mapping, got {type(raw).__name__}")
-        raw = dict(raw) if base is None else _rebase(dict(raw), Path(base))
+        raw = dict(raw) if base is None else rebase_scene_paths(raw, base)
         plant = PlantConfig.from_mapping(raw.pop("plant", None), f"{where}.plant")
         cfg = from_dict(cls, raw, where)
         cfg.plant = plant
@@ -384,9 +376,9 @@ class DiggingConfig:
         return d
 
     def resolve(self, path: str | os.PathLike) -> Path:
-        """A config path as an absolute path (:func:`resolve_scene_path`; paths relative to
-        the scene YAML were made absolute when it was loaded)."""
-        return resolve_scene_path(path)
+        """Where a config path points (:func:`dsrl_drake.resources.resolve_path`; paths
+        relative to the scene YAML were made absolute when it was loaded)."""
+        return resolve_path(path)
 
     def validate(self) -> DiggingConfig:
         """Check values (``ConfigError`` naming the key); returns self."""
@@ -459,12 +451,19 @@ class DiggingConfig:
         return self
 
 
-def _rebase(raw: dict, base: Path) -> dict:
-    """``raw`` with the relative paths that exist under ``base`` made absolute."""
+def rebase_scene_paths(raw: Mapping[str, Any], base: str | os.PathLike) -> dict:
+    """A copy of scene data ``raw`` with its relative paths (``plant.directives``,
+    ``demos``, ``beds``) that :func:`~dsrl_drake.resources.resolve_path` finds under
+    ``base`` made absolute; the others stay as written (working-directory or
+    package-relative, resolved where they are used). What loading a scene YAML does with
+    its own folder, for callers that edit the data before loading it."""
+    base = Path(base)
+
     def one(p: Any) -> Any:
-        if isinstance(p, str) and not Path(p).is_absolute() and (base / p).exists():
-            return str((base / p).resolve())
-        return p
+        if not isinstance(p, str) or Path(p).is_absolute():
+            return p
+        found = resolve_path(p, base)
+        return str(found.resolve()) if found == base / p else p
 
     raw = dict(raw)
     if isinstance(raw.get("plant"), Mapping) and "directives" in raw["plant"]:
@@ -477,30 +476,46 @@ def _rebase(raw: dict, base: Path) -> dict:
 
 
 def load_digging_config(source: DiggingConfig | Mapping[str, Any] | str | os.PathLike | None
-                        = None, *, base: str | os.PathLike | None = None) -> DiggingConfig:
+                        = None, *, base: str | os.PathLike | None = None,
+                        where: str | None = None) -> DiggingConfig:
     """A validated :class:`DiggingConfig` from a config, a mapping or a YAML file.
 
     The one typed load and check: unknown keys and wrong types raise
     :class:`~dsrl_drake.core.config.ConfigError` naming the key path (e.g.
     ``"digging config.gravel: unknown key(s) ['bogus']"``), then
     :meth:`DiggingConfig.validate`. A :class:`DiggingConfig` is validated as a copy.
-    Relative paths resolve against ``base`` first (default: a YAML file's folder),
-    then against :func:`~dsrl_drake.resources.package_root`. Default source:
-    :data:`DEFAULT_CONFIG_PATH`.
+    Default source: :data:`DEFAULT_CONFIG_PATH`.
+
+    Parameters
+    ----------
+    source : DiggingConfig, mapping, path or None
+    base : path, optional
+        The folder ``source`` was written in (e.g. a run config's folder): a relative
+        YAML path, and a mapping's relative paths, resolve against it first
+        (:func:`~dsrl_drake.resources.resolve_path`). A YAML file's own paths resolve
+        against the file's folder.
+    where : str, optional
+        Where ``source`` sits, for the errors (e.g. ``"config.scenario.digging"``): a
+        mapping's key paths start with it (default ``"digging config"``); a file's
+        errors are prefixed with it (default: the file path alone).
     """
     if source is None:
         source = DEFAULT_CONFIG_PATH
     if isinstance(source, DiggingConfig):
         return dataclasses.replace(source).validate()
     if isinstance(source, Mapping):
-        raw, where = dict(source), "digging config"
-    else:
-        path = Path(source)
-        if not path.is_file():
-            raise FileNotFoundError(f"digging config not found: {path}")
-        raw, where = load_yaml(path), str(path)
-        base = path.resolve().parent if base is None else base
-    return DiggingConfig.from_dict(raw, where=where, base=base)
+        return DiggingConfig.from_dict(source, where=where or "digging config", base=base)
+    path = resolve_path(source, base)
+    if not path.is_file():
+        raise FileNotFoundError(f"{where + ': ' if where else ''}digging config not found: "
+                                f"{path}")
+    try:
+        return DiggingConfig.from_dict(load_yaml(path), where=str(path),
+                                       base=path.resolve().parent)
+    except ConfigError as exc:
+        if where is None:
+            raise
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 def as_digging_config(cfg: DiggingConfig | Mapping | str | os.PathLike | None) -> DiggingConfig:

@@ -144,7 +144,10 @@ class DiggingDiagram:
         """Restore the default Context; set theta, the bed, the arm at rest and the reference.
 
         ``bed=None`` keeps the pebbles at their default (unsettled) positions (for
-        scenes without gravel). Logs are cleared.
+        scenes without gravel). Logs are cleared. ``bed`` is not checked here (once per
+        rollout would redraw the pebble radii): check it once when loading it
+        (:func:`load_beds` with the config, :meth:`Bed.check`; :class:`DiggingBackend`
+        checks its beds).
         """
         self.context.SetTimeStateAndParametersFrom(self.default_context)
         if theta is not None:
@@ -152,7 +155,6 @@ class DiggingDiagram:
         pc = self._sub["plant"]
         plant = self.scene.plant
         if bed is not None:
-            bed.check(self.cfg)
             plant.SetPositions(pc, self.scene.gravel, bed.q)
             plant.SetVelocities(pc, self.scene.gravel, bed.v)
         iiwa = self.scene.models.iiwa
