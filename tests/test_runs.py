@@ -191,3 +191,30 @@ def test_cli_learn_finds_a_shipped_config_by_name(tmp_path, monkeypatch, capsys)
     assert summary["final_total"] < summary["initial_total"]
     assert main(["learn", "no_such_config"]) == 2
     assert "config file not found: no_such_config" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["../../../x", "/tmp/abs", "a/b", "..", ".", "", " pad",
+                                  "back\\slash"])
+def test_run_name_must_be_one_folder_name(name):
+    """Issue 11 case 11: a name is the default run directory runs/<name>, never a path."""
+    with pytest.raises(ConfigError, match=r"config\.name must be a single folder name"):
+        load_config(small_config(name=name))
+
+
+def test_cli_errors_are_one_line_exit_2_and_debug_shows_the_traceback(tmp_path, capsys):
+    """Issue 11 case 6: re-running a finished run (FileExistsError) is one line, exit 2."""
+    import yaml
+
+    from dsrl_drake.cli.main import main
+
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(small_config(n_updates=1)))
+    out = str(tmp_path / "r")
+    assert main(["learn", str(path), "--out", out]) == 0
+    capsys.readouterr()
+    assert main(["learn", str(path), "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("dsrl learn: error: ")
+    assert "already holds a run" in err and "Traceback" not in err
+    with pytest.raises(FileExistsError, match="already holds a run"):
+        main(["--debug", "learn", str(path), "--out", out])

@@ -137,6 +137,8 @@ def cmd_demo(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="dsrl", description=__doc__.splitlines()[0])
+    ap.add_argument("--debug", action="store_true",
+                    help="show the traceback of an error instead of one line")
     sub = ap.add_subparsers(dest="command", required=True)
 
     f = sub.add_parser("fit", help="fit a GMR policy to LASA demonstrations")
@@ -182,12 +184,23 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: what reaches the user as one line (exit 2) instead of a traceback: bad input, files,
+#: limits (``--debug`` shows the traceback)
+USER_ERRORS = (ValueError, TypeError, KeyError, OSError, MemoryError, OverflowError,
+               ImportError)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, TypeError, FileNotFoundError) as exc:
-        print(f"dsrl {args.command}: error: {exc}", file=sys.stderr)
+    except USER_ERRORS as exc:
+        if getattr(args, "debug", False):
+            raise
+        msg = str(exc) or type(exc).__name__
+        if isinstance(exc, MemoryError):
+            msg = f"out of memory ({msg}); reduce the run's size (rollouts, steps, beds)"
+        print(f"dsrl {args.command}: error: {msg}", file=sys.stderr)
         return 2
 
 

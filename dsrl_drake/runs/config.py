@@ -147,6 +147,11 @@ class RunConfig:
     def __post_init__(self):
         if self.n_updates < 1:
             raise ConfigError(f"config.n_updates must be >= 1, got {self.n_updates}")
+        # the default run directory is runs/<name>: a name is one path component
+        if (not self.name or self.name in (".", "..") or "/" in self.name
+                or "\\" in self.name or self.name != self.name.strip()):
+            raise ConfigError(f"config.name must be a single folder name (no '/', '\\', "
+                              f"'..' or surrounding spaces), got {self.name!r}")
 
     def to_data(self) -> dict:
         """The plain mapping this config was loaded from (a deep copy)."""
