@@ -158,3 +158,82 @@ def test_fig16_17_protocol_smoke_and_resume(tmp_path):
     s2 = mod.main(args)
     assert {p: p.stat().st_mtime_ns for p in (out / "sweep").iterdir()} == mtimes
     assert s2["learning"] == s1["learning"] and s2["sweep"] == s1["sweep"]
+
+
+@pytest.mark.parametrize("scenario, match", [
+    ({"beds_per_update": 2}, "needs bed_mode: update"),
+    ({"bed_mode": "update", "beds_per_update": 3}, "more than the 2 beds to learn on"),
+    ({"bed_mode": "update", "beds_per_update": 0}, "integer >= 1"),
+])
+def test_bad_common_bed_config(bed_paths, scenario, match):
+    cfg = smoke_run_config(bed_paths)
+    cfg["scenario"].update(scenario)
+    with pytest.raises(ConfigError, match=match):
+        load_config(cfg)
+
+
+class _Recording(_Counting):
+    def run(self, thetas, seeds=None, situations=None):
+        self.calls.append(None if situations is None else np.asarray(situations).copy())
+        return self.inner.run(thetas, seeds, situations)
+
+
+def test_common_random_numbers_put_an_update_on_its_scheduled_bed(bed_paths):
+    """bed_mode: update -- every rollout of an update (the nominal one included) on the
+    bed the run's schedule draws for that update; the record's noiseless cost is the
+    initial policy's own cost on that bed."""
+    cfg = smoke_run_config(bed_paths, seed=3)
+    cfg["scenario"]["bed_mode"] = "update"
+    problem = build_problem(load_config(cfg))
+    assert problem.schedule.n_situations == 2 and problem.schedule.per_update == 1
+    problem.backend = _Recording(problem.backend)
+    learner = problem.make_learner(3)
+    theta0 = learner.theta.copy()
+    (hist,) = train(problem, [learner], 2)
+    beds = [problem.schedule.indices(3, u) for u in (0, 1)]
+    assert sorted(int(b[0]) for b in beds) == [0, 1]      # balanced: both beds, one each
+    for u, situ in enumerate(problem.backend.calls):
+        assert situ.shape == (3, 1)
+        np.testing.assert_array_equal(situ[:, 0], beds[u][0])
+        assert hist[u]["situations"] == [int(beds[u][0])]
+    _, comp = evaluate_on_beds(problem, theta0[None])
+    total = sum(v for k, v in comp.items() if k != "payload")[0, int(beds[0][0])]
+    assert hist[0]["total/noiseless"] == pytest.approx(total, rel=1e-9)
+
+
+def test_common_beds_per_update_average_the_cost_over_them(bed_paths):
+    cfg = smoke_run_config(bed_paths, n_updates=1)
+    cfg["scenario"].update(bed_mode="update", beds_per_update=2)
+    cfg["pi2"]["n_rollouts"] = 2
+    problem = build_problem(load_config(cfg))
+    problem.backend = _Recording(problem.backend)
+    learner = problem.make_learner(0)
+    theta0 = learner.theta.copy()
+    (hist,) = train(problem, [learner], 1)
+    (situ,) = problem.backend.calls
+    assert situ.shape == (2, 2) and sorted(situ[0].tolist()) == [0, 1]
+    _, comp = evaluate_on_beds(problem, theta0[None])
+    total = sum(v for k, v in comp.items() if k != "payload")[0]
+    assert hist[0]["total/noiseless"] == pytest.approx(total.mean(), rel=1e-9)
+
+
+def test_learn_on_some_beds_evaluate_on_others(bed_paths):
+    """learn_beds / eval_beds: the schedule draws only learning beds; the evaluation
+    (and the run summary) uses only the evaluation beds, column j for eval bed j."""
+    cfg = smoke_run_config(bed_paths, n_updates=2)
+    cfg["scenario"].update(bed_mode="update", learn_beds=[1], eval_beds=[0])
+    problem = build_problem(load_config(cfg))
+    assert [int(problem.schedule.indices(0, u)[0]) for u in range(2)] == [1, 1]
+    _, comp = evaluate_on_beds(problem, problem.policy.theta[None])
+    cfg_all = smoke_run_config(bed_paths)
+    _, comp_all = evaluate_on_beds(build_problem(load_config(cfg_all)),
+                                   problem.policy.theta[None])
+    for k in comp:
+        assert comp[k].shape == (1, 1)
+        np.testing.assert_array_equal(comp[k][:, 0], comp_all[k][:, 0])
+    for bad, match in (({"learn_beds": [2]}, "0..1"), ({"eval_beds": [0, 0]}, "distinct"),
+                       ({"bed_mode": "seed", "learn_beds": [0]}, "needs bed_mode: update")):
+        c = smoke_run_config(bed_paths)
+        c["scenario"].update({"bed_mode": "update", **bad})
+        with pytest.raises(ConfigError, match=match):
+            load_config(c)

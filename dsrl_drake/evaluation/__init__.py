@@ -4,7 +4,9 @@
   the SEDS velocity error, DTW, Fréchet, swept area, grid convergence, time to converge);
 - :mod:`~dsrl_drake.evaluation.lasa`: the harness (preprocessing, leave-one-out protocol,
   the :class:`~dsrl_drake.evaluation.lasa.Method` interface and its GMR / SEDS / DMP
-  implementations, resumable per-shape runs over a process pool, the summary table).
+  implementations, resumable per-shape runs over a process pool, the summary table);
+- :mod:`~dsrl_drake.evaluation.stats`: claims as statistics (exact sign-flip tests, Holm,
+  intersection-union tests, one- and two-level bootstrap CIs, verdicts).
 
 The top of the numpy layers: it may import core, demos, policies, learning, plants and
 rollouts. The names below are imported on first use (PEP 562).
@@ -27,6 +29,8 @@ _EXPORTS: dict[str, str] = {
                      "gmm_bic", "lasa_demos", "load_shape_result", "make_methods",
                      "run_benchmark", "run_shape", "subsample", "summarize",
                      "summary_markdown"), "lasa"),
+    **dict.fromkeys(("bootstrap_ci", "crossed_bootstrap_ci", "holm", "intersection_union",
+                     "sign_flip_test", "smallest_sign_flip_p", "verdict"), "stats"),
 }
 
 __all__ = sorted(_EXPORTS)

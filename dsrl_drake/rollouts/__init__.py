@@ -24,6 +24,7 @@ _EXPORTS: dict[str, str] = {
     "ProcessPoolBackend": "parallel",
     "RayBackend": "ray_backend",
     **dict.fromkeys(("RunOutcome", "mark_failed", "run_each", "situation_indices"), "runner"),
+    **dict.fromkeys(("SCHEDULE_KEY", "SituationSchedule"), "schedule"),
     "BackendSpec": "spec",
     **dict.fromkeys(("ChunkResult", "WorkerBackend"), "worker"),
 }

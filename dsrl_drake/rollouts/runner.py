@@ -127,9 +127,11 @@ def situation_indices(situations: Any, n_rollouts: int, n_situations: int, *,
 
     Parameters
     ----------
-    situations : None or int array (N,)
+    situations : None or int array (N,) or (N, S)
         None: every rollout in every situation (``S = n_situations``, in order);
-        otherwise rollout ``r`` runs in situation ``situations[r]`` only (``S = 1``).
+        (N,): rollout ``r`` runs in situation ``situations[r]`` only (``S = 1``);
+        (N, S): rollout ``r`` runs in situations ``situations[r]`` (e.g. the common
+        beds of an update, :class:`~dsrl_drake.rollouts.schedule.SituationSchedule`).
     n_rollouts, n_situations : int
     what : str
         What a situation is, for the errors (e.g. ``"bed"``: "... out of range (2 beds)").
@@ -141,10 +143,11 @@ def situation_indices(situations: Any, n_rollouts: int, n_situations: int, *,
     if situations is None:
         return np.broadcast_to(np.arange(n_situations), (n_rollouts, n_situations)).copy()
     idx = np.asarray(situations)
-    if idx.shape != (n_rollouts,) or idx.dtype.kind not in "iu":
-        raise ValueError(f"situations must be {n_rollouts} integer {what} indices, got "
-                         f"{situations!r}")
+    if idx.ndim not in (1, 2) or idx.shape[0] != n_rollouts or idx.dtype.kind not in "iu" \
+            or idx.size == 0:
+        raise ValueError(f"situations must be {n_rollouts} integer {what} indices (or "
+                         f"({n_rollouts}, S) of them), got {situations!r}")
     if np.any(idx < 0) or np.any(idx >= n_situations):
         raise ValueError(f"{what} indices {idx.tolist()} out of range ({n_situations} "
                          f"{what}s)")
-    return idx[:, None].astype(int)
+    return (idx[:, None] if idx.ndim == 1 else idx).astype(int)

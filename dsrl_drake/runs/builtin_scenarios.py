@@ -174,12 +174,22 @@ class DiggingScenario:
     folder, else the shipped resources -- or a mapping; default
     ``diagrams/digging_scenario.yaml``), which fixes dt, the episode, the start, the
     beds and, with an empty ``task``, the Eq. (35) cost. ``bed_mode``: ``"seed"`` --
-    each rollout on bed (seed mod n_beds); ``"all"`` -- on every bed.
+    each rollout on bed (seed mod n_beds); ``"update"`` -- common random numbers: every
+    rollout of an update, the nominal included, on the same ``beds_per_update`` beds
+    (cost averaged over them), drawn per update by a balanced seeded schedule
+    (:class:`~dsrl_drake.rollouts.schedule.SituationSchedule`); ``"all"`` -- on every
+    bed. ``learn_beds`` (``bed_mode: update`` only): the indices of the scene's beds
+    the schedule draws from (default all); ``eval_beds``: the beds a run's policies
+    are evaluated on (``dsrl evaluate``, the final summary; default all) -- learn on
+    some beds, compare on held-out ones.
     """
 
     type: Literal["digging"] = "digging"
     digging: str | dict | None = None
-    bed_mode: Literal["seed", "all"] = "seed"
+    bed_mode: Literal["seed", "update", "all"] = "seed"
+    beds_per_update: int = 1
+    learn_beds: list[int] | None = None
+    eval_beds: list[int] | None = None
     #: the loaded :class:`~dsrl_drake.scenarios.digging.DiggingConfig` (at load time)
     scene: Any = field(default=None, init=False, repr=False, compare=False)
 
@@ -192,6 +202,39 @@ def _digging_check(cfg: RunConfig) -> None:
     # a scene path, or an inline scene's paths, resolve against the run config's folder
     cfg.scenario.scene = load_digging_config(cfg.scenario.digging, base=cfg.base,
                                              where="config.scenario.digging")
+    n_beds = len(cfg.scenario.scene.beds)
+    for key in ("learn_beds", "eval_beds"):
+        idx = getattr(cfg.scenario, key)
+        if idx is None:
+            continue
+        if not idx or any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < n_beds
+                          for i in idx) or len(set(idx)) != len(idx):
+            raise ConfigError(f"config.scenario.{key}: must be distinct bed indices in "
+                              f"0..{n_beds - 1} (the scene has {n_beds} beds), got {idx!r}")
+    if cfg.scenario.learn_beds is not None and cfg.scenario.bed_mode != "update":
+        raise ConfigError(f"config.scenario.learn_beds needs bed_mode: update (got bed_mode: "
+                          f"{cfg.scenario.bed_mode})")
+    k = cfg.scenario.beds_per_update
+    n_learn = n_beds if cfg.scenario.learn_beds is None else len(cfg.scenario.learn_beds)
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise ConfigError(f"config.scenario.beds_per_update: must be an integer >= 1, got {k!r}")
+    if k != 1 and cfg.scenario.bed_mode != "update":
+        raise ConfigError(f"config.scenario.beds_per_update: {k} needs bed_mode: update "
+                          f"(got bed_mode: {cfg.scenario.bed_mode})")
+    if cfg.scenario.bed_mode == "update" and k > n_learn:
+        raise ConfigError(f"config.scenario.beds_per_update: {k} is more than the "
+                          f"{n_learn} beds to learn on")
+
+
+def _digging_schedule(cfg: RunConfig):
+    if cfg.scenario.bed_mode != "update":
+        return None
+    from dsrl_drake.rollouts.schedule import SituationSchedule
+
+    pool = cfg.scenario.learn_beds
+    n = len(cfg.scenario.scene.beds) if pool is None else len(pool)
+    return SituationSchedule(n, cfg.scenario.beds_per_update,
+                             None if pool is None else tuple(pool))
 
 
 def _digging_task(cfg: RunConfig):
@@ -231,4 +274,4 @@ DIGGING = register_scenario(ScenarioRecord(
     replayer="dsrl_drake.runs.replayers:replay_digging",
     cost_terms={"payload": "dsrl_drake.learning.costs:PayloadCost",
                 "interaction_force": "dsrl_drake.learning.costs:InteractionForceCost"},
-    default_task=_digging_task, check=_digging_check))
+    default_task=_digging_task, check=_digging_check, schedule=_digging_schedule))

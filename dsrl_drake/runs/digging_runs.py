@@ -12,7 +12,7 @@ from dsrl_drake.runs.config import RunConfig
 from dsrl_drake.runs.learning import draw_figures
 from dsrl_drake.runs.rundir import RunDir
 
-__all__ = ["digging_config", "evaluate_on_beds", "finalize_digging_run"]
+__all__ = ["digging_config", "eval_bed_indices", "evaluate_on_beds", "finalize_digging_run"]
 
 
 def digging_config(cfg: RunConfig):
@@ -27,17 +27,19 @@ def digging_config(cfg: RunConfig):
 
 
 def evaluate_on_beds(problem: Any, thetas: np.ndarray) -> tuple[TrajectoryBatch, dict]:
-    """Digging: every theta on every bed (explicit per-rollout bed indices 0..n_beds-1).
+    """Digging: every theta on every evaluation bed (explicit per-rollout bed indices).
 
-    The beds are the backend's ``situations`` (one bed per rollout), so the result is
-    the same whatever the run's ``bed_mode``. Returns the batch (``n_thetas * n_beds``
-    rollouts, theta-major, ``S = 1``) and the cost components ``(n_thetas, n_beds)``
-    (failed rollouts: NaN).
+    The evaluation beds are ``scenario.eval_beds`` (default all the scene's beds, in
+    order); they are the backend's ``situations`` (one bed per rollout), so the result
+    is the same whatever the run's ``bed_mode``. Returns the batch (``n_thetas *
+    n_beds`` rollouts, theta-major, ``S = 1``) and the cost components ``(n_thetas,
+    n_beds)`` (failed rollouts: NaN), column j for evaluation bed j.
     """
     thetas = np.atleast_2d(thetas)
-    n_beds = len(digging_config(problem.config).beds)
+    beds = eval_bed_indices(problem.config)
+    n_beds = len(beds)
     rep = np.repeat(thetas, n_beds, axis=0)
-    tb = problem.backend.run(rep, situations=np.tile(np.arange(n_beds), thetas.shape[0]))
+    tb = problem.backend.run(rep, situations=np.tile(beds, thetas.shape[0]))
     totals = problem.task.cost(tb).totals()
     out = {}
     for k, v in totals.items():
@@ -51,9 +53,17 @@ def evaluate_on_beds(problem: Any, thetas: np.ndarray) -> tuple[TrajectoryBatch,
     return tb, out
 
 
+def eval_bed_indices(cfg: RunConfig) -> np.ndarray:
+    """The scene bed indices a digging run evaluates on (``scenario.eval_beds``, else all)."""
+    idx = cfg.scenario.eval_beds
+    return np.arange(len(digging_config(cfg).beds)) if idx is None else \
+        np.asarray(idx, dtype=np.int64)
+
+
 def finalize_digging_run(rundir: RunDir, problem: Any, learner: Pi2Learner,
                          history: list[dict]) -> dict:
-    """Digging: initial and final policy evaluated on every bed; the summary, figures.
+    """Digging: initial and final policy evaluated on every evaluation bed; the summary,
+    figures.
 
     Returns the summary (:func:`~dsrl_drake.runs.learning.finalize_run` writes it).
     """
@@ -76,6 +86,7 @@ def finalize_digging_run(rundir: RunDir, problem: Any, learner: Pi2Learner,
 
     summary = dict(name=problem.config.name, n_updates=problem.config.n_updates,
                    seed=problem.config.seed, n_beds=int(n_beds),
+                   eval_beds=eval_bed_indices(problem.config).tolist(),
                    initial=row(0), final=row(1),
                    initial_total=row(0)["total"], final_total=row(1)["total"],
                    n_failed=int(sum(r.get("n_failed", 0) for r in history)),

@@ -28,6 +28,7 @@ from dsrl_drake.learning.pi2 import (
     policy_basis_activation,
 )
 from dsrl_drake.policies.gmr import GmrPolicy
+from dsrl_drake.rollouts.schedule import SituationSchedule
 from dsrl_drake.runs.config import DemoSpec, ExplorationSpec, PolicySpec, RunConfig
 from dsrl_drake.runs.paths import resolve_path
 from dsrl_drake.runs.registry import BuildContext, ScenarioRecord
@@ -47,6 +48,8 @@ class Problem:
     backend: Any
     sampler: Any
     pi2: Pi2Config
+    #: the situations of each update (common random numbers), or None
+    schedule: SituationSchedule | None = None
 
     @property
     def record(self) -> ScenarioRecord:
@@ -192,8 +195,9 @@ def build_problem(cfg: RunConfig, base: str | os.PathLike | None = None, *,
         check_run_memory(cfg, policy)
     task = cfg.make_task()  # built once, by load_config
     backend = build_backend(cfg, policy, demos)
+    schedule = None if cfg.record.schedule is None else cfg.record.schedule(cfg)
     return Problem(cfg, demos, policy, task, backend, build_sampler(cfg.exploration, policy),
-                   cfg.pi2)
+                   cfg.pi2, schedule)
 
 
 class WorldFrame:

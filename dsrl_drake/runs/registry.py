@@ -86,6 +86,10 @@ class ScenarioRecord:
         policy on (digging: every bed): the batch and the cost components
         ``(n, n_situations)``; default :func:`dsrl_drake.runs.problem.evaluate` (one
         column). Used by ``dsrl evaluate`` (:mod:`dsrl_drake.runs.evaluation`).
+    schedule : callable(RunConfig) -> SituationSchedule or None, optional
+        Common random numbers: the situations every rollout of an update runs in
+        (:class:`~dsrl_drake.rollouts.schedule.SituationSchedule`; digging with
+        ``bed_mode: update``), passed by the train loop as ``situations``.
     check : callable(RunConfig) -> None, optional
         Load-time checks across config sections (raises ``ConfigError``); may load
         and keep resources the scenario config names.
@@ -105,6 +109,7 @@ class ScenarioRecord:
     evaluate: Callable[..., Any] | None = None
     check: Callable[[RunConfig], None] | None = None
     world_frame: bool = False
+    schedule: Callable[[RunConfig], Any] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:

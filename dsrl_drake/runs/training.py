@@ -5,7 +5,11 @@ current thetas go to the backend as one batch (how the vectorized numpy backend
 runs 20 runs x 10 rollouts at once). The noise of update u, rollout r is drawn
 from ``SeedSequence(seed, spawn_key=(u, r))`` and the rollout seeds from
 ``spawn_key=(u, r, 1)``, so a run split into sittings (resumed) ends with exactly
-the theta of an uninterrupted one.
+the theta of an uninterrupted one. With a situation schedule (``problem.schedule``,
+common random numbers: digging ``bed_mode: update``) every rollout of a learner's
+update -- its separate noiseless rollout included -- runs in the situations the
+schedule gives that learner's seed and update; the record notes them
+(``"situations"``).
 """
 
 from __future__ import annotations
@@ -64,7 +68,12 @@ def train(problem: Any, learners: Sequence[Pi2Learner], n_updates: int, *,
         nominal = np.stack([lr.theta for lr in learners])
         thetas = np.concatenate([a[0] for a in asks] + ([nominal] if separate else []))
         seeds = _update_seeds(learners, sizes, separate)
-        tb = problem.backend.run(thetas, seeds)
+        schedule = getattr(problem, "schedule", None)
+        if schedule is None:
+            tb = problem.backend.run(thetas, seeds)
+        else:
+            situ = _update_situations(schedule, learners, sizes, separate)
+            tb = problem.backend.run(thetas, seeds, situations=situ)
         costs = problem.task.cost(tb)
         offs = np.cumsum([0] + sizes)
         n_tot = offs[-1]
@@ -88,6 +97,8 @@ def train(problem: Any, learners: Sequence[Pi2Learner], n_updates: int, *,
                 rec["n_backend_failed"] = int(np.sum(tb.failed[offs[i]:offs[i + 1]]))
             if stats is not None and len(learners) == 1:
                 rec["n_retried"] = int(getattr(stats, "retried", 0))
+            if schedule is not None:
+                rec["situations"] = situ[offs[i]].tolist()
             histories[i].append(rec)
         if on_update is not None:
             on_update(u, records)
@@ -107,6 +118,16 @@ def _update_seeds(learners: Sequence[Pi2Learner], sizes: Sequence[int], separate
     if not keys:
         return np.zeros(0, dtype=np.int64)
     return spawn_states(np.array(ents, dtype=object), keys)[:, 0].astype(np.int64)
+
+
+def _update_situations(schedule: Any, learners: Sequence[Pi2Learner], sizes: Sequence[int],
+                       separate: bool) -> np.ndarray:
+    """(N, k) situations of the batch: learner i's rows (and its noiseless rollout) in the
+    situations of its seed and update."""
+    rows = [schedule.rows(lr.config.seed, lr.update_index, n) for lr, n in zip(learners, sizes)]
+    if separate:
+        rows += [schedule.rows(lr.config.seed, lr.update_index, 1) for lr in learners]
+    return np.concatenate(rows)
 
 
 def rollout_seeds(learner: Pi2Learner, n: int) -> np.ndarray:

@@ -4,9 +4,13 @@
 simulates through :func:`dsrl_drake.rollouts.runner.run_each` (the one failure policy).
 Which bed a rollout uses (``bed_mode``): ``"seed"`` (default) -- rollout ``r`` uses
 bed ``seeds[r] % n_beds`` (``r % n_beds`` without seeds), so a learner's seeds pick
-the beds, as the gravel of a real robot changes between scoops; ``"all"`` -- every
-rollout runs on every bed (the situations axis S = n_beds, averaged by the task),
-for evaluations. ``situations`` (N,) overrides both with explicit bed indices.
+the beds, as the gravel of a real robot changes between scoops; ``"update"`` --
+common random numbers: every rollout of an update (the nominal included) on the same
+bed(s), which the train loop passes as ``situations`` from the run's
+:class:`~dsrl_drake.rollouts.schedule.SituationSchedule` (without ``situations`` it
+behaves as ``"seed"``); ``"all"`` -- every rollout runs on every bed (the situations
+axis S = n_beds, averaged by the task), for evaluations. ``situations`` (N,) or
+(N, S) overrides them all with explicit bed indices.
 :meth:`DiggingBackend.worker_spec` / :func:`digging_backend_spec` make the picklable
 :class:`~dsrl_drake.rollouts.spec.BackendSpec` a process-pool worker builds it from
 (:func:`build_digging_backend`).
@@ -31,7 +35,7 @@ from dsrl_drake.scenarios.digging.diagram import build_digging_diagram
 
 __all__ = ["BED_MODES", "DiggingBackend", "build_digging_backend", "digging_backend_spec"]
 
-BED_MODES = ("seed", "all")
+BED_MODES = ("seed", "update", "all")
 #: The importable factory a pool worker builds the backend with.
 FACTORY = "dsrl_drake.scenarios.digging:build_digging_backend"
 
@@ -45,7 +49,7 @@ class DiggingBackend:
     cfg : DiggingConfig, mapping or YAML path, optional
     beds : sequence of Bed or paths, optional
         Default ``cfg.beds``. At least one.
-    bed_mode : {"seed", "all"}
+    bed_mode : {"seed", "update", "all"}
         See the module docstring.
     meshcat : Meshcat, optional
 
