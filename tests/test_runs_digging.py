@@ -141,23 +141,55 @@ def test_run_dir_resume_and_bed_evaluation(tmp_path, bed_paths):
     assert np.all(ev["payload"] >= 0)
 
 
-def test_fig16_17_protocol_smoke_and_resume(tmp_path):
+def test_fig16_17_study_smoke_budget_and_resume(tmp_path):
+    """The pre-registered study on the smoke scene: a zero budget computes nothing and
+    says so; a full call runs every stage; a second call recomputes nothing and gives
+    the same report; a changed registration is refused."""
     mod = load("fig16_17_digging")
     out = tmp_path / "p"
     args = ["--smoke", "--parallel", "none", "--out", str(out)]
+    s0 = mod.main(args + ["--budget-minutes", "0"])
+    assert not (out / "sweep").exists() and s0["complete"] is False
     s1 = mod.main(args)
-    for f in ("summary.json", "fig16_learning_curves.png", "fig17_sweep.png"):
+    for f in ("summary.json", "fig17_sweep.png", "fig16_learning.png", "variance.json",
+              "stages.json", "registration.json"):
         assert (out / f).is_file(), f
     assert [r["s"] for r in s1["sweep"]] == [100.0, 400.0]
     assert set(s1["learning"]) == {"150", "400"}
-    c = s1["claims"]
-    assert c["best_constant"]["s"] in (100.0, 400.0)
-    assert isinstance(c["sweep_interior_optimum"], bool)
-    # a second call finds every stage done and reproduces the report exactly
+    assert s1["best_constant"]["s"] in (100.0, 400.0)
+    d = s1["learning"]["150"]
+    assert d["n_seeds"] == 2 and len(d["final_per_seed"]) == 2
+    # the run's initial policy on the evaluation bed is the sweep's point s = s0
+    assert s1["learning"]["400"]["initial_matches_sweep"] == 0.0
+    assert "initial_matches_sweep" not in d               # 150 is not a smoke sweep point
+    t = s1["tests"]
+    assert set(t) >= {"final_lt_initial_150", "learned_lt_best_constant_400",
+                      "learned_lt_every_constant_150"}
+    # 2 seeds: the smallest one-sided sign-flip p is 1/4; Holm over 4 claims caps at 1
+    assert t["final_lt_initial_150"]["p"] >= 0.25
+    assert t["final_lt_initial_150"]["verdict"] in ("no", "undecided")
+    v = s1["variance_reduction"]
+    assert 0.0 <= v["weights_eta2_bed_seed_mode"] <= 1.0
+    assert v["update_mode"]["rms_error"] >= 0 and v["seed_mode"]["rms_error"] >= 0
+    att = json.loads((out / "attribution" / "s0_150_seed0.json").read_text())
+    tot = att["total"]
+    # the reset thetas: 'initial' reproduces the run's initial policy on that bed
+    run = json.loads((out / "runs" / "s0_150_seed0" / "summary.json").read_text())
+    assert tot["initial"][0] == pytest.approx(run["initial"]["per_bed"][0], rel=1e-12)
+    assert tot["final"][0] == pytest.approx(run["final"]["per_bed"][0], rel=1e-12)
+    hist = json.loads((out / "runs" / "s0_150_seed0" / "history.json").read_text())
+    assert {"payload", "mean_stiffness", "situations"} <= set(hist[0])
+    assert hist[0]["situations"][0] in (0, 1)          # a training bed
     mtimes = {p: p.stat().st_mtime_ns for p in (out / "sweep").iterdir()}
     s2 = mod.main(args)
     assert {p: p.stat().st_mtime_ns for p in (out / "sweep").iterdir()} == mtimes
-    assert s2["learning"] == s1["learning"] and s2["sweep"] == s1["sweep"]
+    assert s2["tests"] == s1["tests"] and s2["sweep"] == s1["sweep"]
+    reg = json.loads((out / "registration.json").read_text())
+    reg["sha256"] = "0" * 64
+    (out / "registration.json").write_text(json.dumps(reg))
+    with pytest.raises(SystemExit) as e:
+        mod.main(args)
+    assert e.value.code == 2
 
 
 @pytest.mark.parametrize("scenario, match", [

@@ -262,6 +262,16 @@ def _digging_evaluate(problem: Any, thetas: Any):
     return tb, comps
 
 
+def _digging_update_metrics(problem: Any, tb: Any, row: int) -> dict:
+    from dsrl_drake.learning.costs import PayloadCost
+
+    out = {"mean_stiffness": float(np.mean(tb.stiffness[row]))}
+    term = next((t for t in problem.task.terms if isinstance(t, PayloadCost)), None)
+    if term is not None:
+        out["payload"] = float(np.mean(np.asarray(term.payload(tb), float)[row]))
+    return out
+
+
 def _digging_finalize(*args: Any) -> dict:
     from dsrl_drake.runs.digging_runs import finalize_digging_run
 
@@ -274,4 +284,5 @@ DIGGING = register_scenario(ScenarioRecord(
     replayer="dsrl_drake.runs.replayers:replay_digging",
     cost_terms={"payload": "dsrl_drake.learning.costs:PayloadCost",
                 "interaction_force": "dsrl_drake.learning.costs:InteractionForceCost"},
-    default_task=_digging_task, check=_digging_check, schedule=_digging_schedule))
+    default_task=_digging_task, check=_digging_check, schedule=_digging_schedule,
+    update_metrics=_digging_update_metrics))

@@ -90,6 +90,10 @@ class ScenarioRecord:
         Common random numbers: the situations every rollout of an update runs in
         (:class:`~dsrl_drake.rollouts.schedule.SituationSchedule`; digging with
         ``bed_mode: update``), passed by the train loop as ``situations``.
+    update_metrics : callable(Problem, TrajectoryBatch, row) -> dict, optional
+        Scenario quantities of an update's noiseless (nominal) rollout ``row`` of the
+        batch, added to its history record (digging: ``payload`` in N and
+        ``mean_stiffness`` in N/m, Rey Fig. 16).
     check : callable(RunConfig) -> None, optional
         Load-time checks across config sections (raises ``ConfigError``); may load
         and keep resources the scenario config names.
@@ -110,6 +114,7 @@ class ScenarioRecord:
     check: Callable[[RunConfig], None] | None = None
     world_frame: bool = False
     schedule: Callable[[RunConfig], Any] | None = None
+    update_metrics: Callable[..., dict] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:

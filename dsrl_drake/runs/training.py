@@ -62,6 +62,9 @@ def train(problem: Any, learners: Sequence[Pi2Learner], n_updates: int, *,
     # learners whose nominal is one of their rollouts (include_nominal, Rey Sec. 6)
     # need no separate noiseless rollout
     separate = not all(lr.config.include_nominal for lr in learners)
+    record = getattr(getattr(problem, "config", None), "record", None)
+    metrics = getattr(record, "update_metrics", None)
+    lr_nominal_included = [lr.config.include_nominal for lr in learners]
     for u in range(start, n_updates):
         asks = Pi2Learner.ask_many(learners)
         sizes = [a[0].shape[0] for a in asks]
@@ -99,6 +102,9 @@ def train(problem: Any, learners: Sequence[Pi2Learner], n_updates: int, *,
                 rec["n_retried"] = int(getattr(stats, "retried", 0))
             if schedule is not None:
                 rec["situations"] = situ[offs[i]].tolist()
+            if metrics is not None:  # the nominal: rollout 0, else the separate one
+                row = offs[i] if lr_nominal_included[i] else n_tot + i
+                rec.update(metrics(problem, tb, row))
             histories[i].append(rec)
         if on_update is not None:
             on_update(u, records)

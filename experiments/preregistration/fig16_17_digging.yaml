@@ -64,9 +64,9 @@ confidence_intervals:
   n_boot: 10000
   seed: 0
 verdicts:
-  yes: "Holm-adjusted p (IUT: p) <= alpha"
-  no: "the 95 % CI of the mean difference lies entirely on the wrong side of 0"
-  undecided: "neither: not decidable at this sample size"
+  "yes": "Holm-adjusted p (IUT: p) <= alpha"
+  "no": "the 95 % CI of the mean difference lies entirely on the wrong side of 0"
+  "undecided": "neither: not decidable at this sample size"
 
 # Why 8 seeds: with n seeds the exact one-sided sign-flip test cannot go below 2^-n.
 # With 5 seeds (the issue's minimum) p >= 1/32 = 0.031, and Holm over the family of 4
