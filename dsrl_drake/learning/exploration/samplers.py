@@ -304,6 +304,31 @@ class StableNoise:
         """
         theta = as_float_array("theta", theta, ndim=1, shape=(self.n_params,))
         E = self._diag.sample(rng, None, n, scale)  # (n, P)
+        return self._shape(theta, E)
+
+    @property
+    def tied(self) -> np.ndarray:
+        """``(P,)`` bool: the velocity b entries, tied to A by ``eps_b = -eps_A x*``
+        (Rey Eq. (23)); an adapted covariance lives on the other coordinates."""
+        mask = np.zeros(self.n_params, dtype=bool)
+        mask[self._idx_b.ravel()] = True
+        return mask
+
+    def shape(self, theta, draws) -> np.ndarray:
+        """The stable noise of given raw draws ``(n, P)`` around ``theta``.
+
+        What :meth:`sample` does to its diagonal Gaussian draws (Rey Eq. (19)-(23)),
+        for draws from any distribution (e.g. an adapted covariance): the
+        symmetric part of each kernel's velocity A-block is scaled by eta, the
+        antisymmetric part and the other blocks are kept, and b follows from A.
+        ``sample(rng, theta, n, scale) == shape(theta, DiagonalNoise(variances)
+        .sample(rng, None, n, scale))`` bit for bit.
+        """
+        theta = as_float_array("theta", theta, ndim=1, shape=(self.n_params,))
+        E = as_float_array("draws", draws, ndim=2, shape=(None, self.n_params))
+        return self._shape(theta, E)
+
+    def _shape(self, theta: np.ndarray, E: np.ndarray) -> np.ndarray:
         A = self.current_A(theta)
         d = A.shape[1]
         Nm = 0.5 * (A + np.swapaxes(A, -1, -2)) + self.margin * np.eye(d)

@@ -26,7 +26,9 @@ cost-to-go and the two update rules), :mod:`.projection` (M and the control cost
 :mod:`.control` (control matrices, the projection at visited states), :mod:`.results`
 (:class:`RolloutResult`), :mod:`.learner` (:class:`Pi2Learner`), :mod:`.batched`
 (the tells of lockstep learners as one computation, numba or numpy kernels),
-:mod:`.seeding` (the seed streams, many at once, bit-identical to ``SeedSequence``).
+:mod:`.seeding` (the seed streams, many at once, bit-identical to ``SeedSequence``),
+:mod:`.covariance` (the covariance-adapting updates ``pibb-cma``, ``pi2-cma``, ``cma-es``
+and ``cem``; docs/covariance_adaptation.md).
 """
 
 from dsrl_drake.learning.pi2.config import Pi2Config, exploration_scale
@@ -35,6 +37,7 @@ from dsrl_drake.learning.pi2.control import (
     StructuredControl,
     policy_basis_activation,
 )
+from dsrl_drake.learning.pi2.covariance import CmaEs, CmaParameters, CovarianceState
 from dsrl_drake.learning.pi2.learner import Pi2Learner
 from dsrl_drake.learning.pi2.projection import (
     control_cost_per_step,
@@ -45,6 +48,9 @@ from dsrl_drake.learning.pi2.results import RolloutResult
 from dsrl_drake.learning.pi2.update import cost_to_go, cost_weights, weights_entropy
 
 __all__ = [
+    "CmaEs",
+    "CmaParameters",
+    "CovarianceState",
     "GmrControlModel",
     "Pi2Config",
     "Pi2Learner",

@@ -17,10 +17,20 @@ import numpy as np
 
 from dsrl_drake.core.checks import check_int
 
-__all__ = ["ANNEALINGS", "FIELD_CHECKS", "TEMPERATURES", "UPDATES", "Pi2Config",
-           "check_choice", "check_number", "exploration_scale"]
+__all__ = ["ADAPTIVE_UPDATES", "ADAPT_ON", "ANNEALINGS", "COVARIANCE_FIELDS", "FIELD_CHECKS",
+           "TEMPERATURES", "TIME_AVERAGED_UPDATES", "UPDATES", "Pi2Config", "check_choice",
+           "check_number", "exploration_scale"]
 
-UPDATES = ("pibb", "pi2")
+UPDATES = ("pibb", "pi2", "pibb-cma", "pi2-cma", "cma-es", "cem")
+#: Updates that adapt the exploration covariance (:mod:`dsrl_drake.learning.pi2.covariance`).
+ADAPTIVE_UPDATES = ("pibb-cma", "pi2-cma", "cma-es", "cem")
+#: Updates whose mean step is the time-averaged PI² of Buchli Table 1.
+TIME_AVERAGED_UPDATES = ("pi2", "pi2-cma")
+#: What the covariance is estimated from under stable sampling / bounds.
+ADAPT_ON = ("draws", "samples")
+#: The options of the adaptive updates (only allowed, and only serialised, with one).
+COVARIANCE_FIELDS = ("covariance_rate", "eigenvalue_floor", "eigenvalue_ceiling",
+                     "elite_fraction", "adapt_on")
 TEMPERATURES = ("range", "median")
 ANNEALINGS = ("rey", "decay", "none")
 
@@ -115,6 +125,10 @@ def _bounds(path: str, b):
     return out
 
 
+def _optional_ceiling(path: str, v):
+    return None if v is None else check_number(path, v, lo=1.0)
+
+
 def _control_weights(path: str, R):
     R = _float_or_seq(path, R, allow_none=False)
     r = np.atleast_1d(np.asarray(R, dtype=float))
@@ -141,7 +155,15 @@ FIELD_CHECKS: dict[str, Callable[[str, Any], Any]] = {
     "bounds": _bounds,
     "R": _control_weights,
     "seed": _integer(0),
+    "covariance_rate": _number(lo=0.0, hi=1.0, lo_open=True),
+    "eigenvalue_floor": _number(lo=0.0, hi=1.0),
+    "eigenvalue_ceiling": _optional_ceiling,
+    "elite_fraction": _number(lo=0.0, hi=1.0, lo_open=True),
+    "adapt_on": _choice(ADAPT_ON),
 }
+
+_COV_DEFAULTS = {"covariance_rate": 1.0, "eigenvalue_floor": 0.01, "eigenvalue_ceiling": None,
+                 "elite_fraction": 0.5, "adapt_on": "draws"}
 
 
 def _validate(values: Mapping[str, Any], where: str) -> dict[str, Any]:
@@ -150,6 +172,25 @@ def _validate(values: Mapping[str, Any], where: str) -> dict[str, Any]:
     if out["include_nominal"] and out["n_rollouts"] < 2:
         raise ValueError(f"{where}.n_rollouts: must be >= 2 with include_nominal "
                          "(the nominal rollout plus at least one noisy rollout)")
+    upd = out["update"]
+    if upd not in ADAPTIVE_UPDATES:
+        changed = [k for k in COVARIANCE_FIELDS if out[k] != _COV_DEFAULTS[k]]
+        if changed:
+            raise ValueError(f"{where}.{changed[0]}: only applies to the covariance-adapting "
+                             f"updates {ADAPTIVE_UPDATES}, got update={upd!r}")
+        return out
+    if out["annealing"] != "none":
+        raise ValueError(f"{where}.annealing: must be 'none' with update={upd!r} (the "
+                         f"covariance adaptation replaces the annealing), got "
+                         f"{out['annealing']!r}")
+    n_noisy = out["n_rollouts"] - (1 if out["include_nominal"] else 0)
+    if upd in ("cma-es", "cem") and n_noisy < 2:
+        raise ValueError(f"{where}.n_rollouts: update={upd!r} needs at least 2 noisy "
+                         f"rollouts per update, got {n_noisy}")
+    if upd == "cma-es" and out["n_elite"]:
+        raise ValueError(f"{where}.n_elite: must be 0 with update='cma-es' (its evolution "
+                         "paths assume the selected steps are draws of the current "
+                         "distribution); use pibb-cma or cem for elite reuse")
     return out
 
 
@@ -166,6 +207,12 @@ class Pi2Config:
     update
         ``"pibb"``: Rey Alg. 1 line 23, ``dtheta = sum_r P_r eps_r`` (raw noise).
         ``"pi2"``: time-averaged PI² of Buchli Table 1 (see ``Pi2Learner.tell``).
+        Covariance-adapting (:mod:`dsrl_drake.learning.pi2.covariance`):
+        ``"pibb-cma"`` / ``"pi2-cma"`` (the PI^BB / PI² mean step plus the
+        reward-weighted covariance of Stulp & Sigaud 2012, episodic / time-averaged),
+        ``"cma-es"`` (rank-one + rank-mu CMA-ES with cumulative step-size control,
+        Hansen 2016) and ``"cem"`` (cross-entropy with elite fraction and covariance
+        smoothing).
     temperature
         Rule for lambda (per time step for ``"pi2"``), with S the rollout costs:
         ``"range"``: ``lambda = (max S - min S) / h`` (Rey Alg. 1 line 19, h = 10).
@@ -203,6 +250,26 @@ class Pi2Config:
         rejected (R^-1 is needed).
     seed
         Root seed (non-negative integer).
+    covariance_rate
+        c of the adaptive updates ``pibb-cma``, ``pi2-cma`` and ``cem``:
+        ``Sigma <- (1 - c) Sigma + c Sigma_hat`` (1: Stulp & Sigaud 2012; ``cma-es``
+        has its own rates). See :mod:`dsrl_drake.learning.pi2.covariance`.
+    eigenvalue_floor
+        Lower bound of the eigenvalues of the adapted covariance relative to the
+        initial one: ``Sigma0^-1/2 Sigma Sigma0^-1/2 >= floor I`` (0 disables it).
+    eigenvalue_ceiling
+        ``None`` or an upper bound (>= 1) of the same relative eigenvalues.
+    elite_fraction
+        ``cem``: the best ``max(1, floor(f n))`` of the n candidate rollouts are elites.
+    adapt_on
+        ``"draws"``: the covariance is estimated from the Gaussian draws (before the
+        eta-shrinking of stable sampling or clipping to bounds; reused elites enter
+        with ``theta^k - theta``); ``"samples"``: from ``theta^k - theta`` of every
+        rollout (see ``docs/covariance_adaptation.md``: ``"samples"`` lets Sigma
+        collapse under stable sampling).
+
+    The covariance options only apply to (and are only serialised with) the
+    updates in :data:`ADAPTIVE_UPDATES`, which need ``annealing="none"``.
     """
 
     n_rollouts: int = 10
@@ -217,6 +284,11 @@ class Pi2Config:
     bounds: tuple | None = None
     R: float | tuple = 0.0
     seed: int = 0
+    covariance_rate: float = 1.0
+    eigenvalue_floor: float = 0.01
+    eigenvalue_ceiling: float | None = None
+    elite_fraction: float = 0.5
+    adapt_on: str = "draws"
 
     def __post_init__(self) -> None:
         values = _validate({f.name: getattr(self, f.name) for f in dataclasses.fields(self)},
@@ -243,8 +315,15 @@ class Pi2Config:
         return cls(**dict(d))
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-friendly dict (tuples become lists); ``from_dict`` inverts it."""
+        """Plain JSON-friendly dict (tuples become lists); ``from_dict`` inverts it.
+
+        The covariance options are left out unless the update adapts the covariance
+        (so the identity of runs of the fixed-covariance updates is unchanged).
+        """
         out = dataclasses.asdict(self)
+        if self.update not in ADAPTIVE_UPDATES:
+            for k in COVARIANCE_FIELDS:
+                del out[k]
         if self.bounds is not None:
             out["bounds"] = [list(v) if isinstance(v, tuple) else v for v in self.bounds]
         if isinstance(self.R, tuple):

@@ -27,8 +27,24 @@ import numpy as np
 
 from dsrl_drake.core.checks import as_float_array, check_int
 from dsrl_drake.learning.pi2.batched import GmrBatchProjection, learner_chunks, step_weights
-from dsrl_drake.learning.pi2.config import Pi2Config, exploration_scale
+from dsrl_drake.learning.pi2.config import (
+    ADAPTIVE_UPDATES,
+    TIME_AVERAGED_UPDATES,
+    Pi2Config,
+    exploration_scale,
+)
 from dsrl_drake.learning.pi2.control import GmrControlModel, policy_basis_activation
+from dsrl_drake.learning.pi2.covariance import (
+    CmaParameters,
+    CovarianceState,
+    cem_weights,
+    clamp_relative_eigenvalues,
+    cma_step,
+    eigen_factor,
+    rank_order,
+    time_averaged_weights,
+    weighted_second_moment,
+)
 from dsrl_drake.learning.pi2.projection import metric_inverse, r_vector
 from dsrl_drake.learning.pi2.results import RESERVED, ResultBatch, n_rows, parse_result
 from dsrl_drake.learning.pi2.seeding import spawn_generators
@@ -116,7 +132,7 @@ class Pi2Learner:
         if n_s is not None and int(n_s) != P:
             raise ValueError(f"sampler has n_params = {n_s}, theta0 has {P} parameters")
         if getattr(sampler, "requires_convex_update", False):
-            if config.update != "pibb":
+            if config.update in TIME_AVERAGED_UPDATES:
                 raise ValueError(
                     f"{type(sampler).__name__} (stable exploration) needs the PI^BB update: the "
                     "time-averaged PI² update is not a convex combination of the sampled "
@@ -132,11 +148,12 @@ class Pi2Learner:
         if self._has_control_cost and control_matrix is None:
             raise ValueError("control_matrix is required when R != 0 (the learner computes the "
                              "control cost from G(x_t), Rey Alg. 1 lines 15-17)")
-        if config.update == "pi2":
+        if config.update in TIME_AVERAGED_UPDATES:
             if control_matrix is None:
-                raise ValueError("update='pi2' needs control_matrix (for M_{t,r})")
+                raise ValueError(f"update={config.update!r} needs control_matrix (for M_{{t,r}})")
             if basis_activation is None:
-                raise ValueError("update='pi2' needs basis_activation (the per-parameter "
+                raise ValueError(f"update={config.update!r} needs basis_activation (the "
+                                 "per-parameter "
                                  "weights w_{j,t_i} of Buchli Table 1); see "
                                  "policy_basis_activation")
         self.control_matrix = control_matrix
@@ -165,6 +182,37 @@ class Pi2Learner:
         self._elite_thetas = np.zeros((0, P))
         self._elite_batch: ResultBatch | None = None
         self._components: tuple[str, ...] | None = None
+        self._adaptive = config.update in ADAPTIVE_UPDATES
+        if self._adaptive:
+            self._init_covariance(sampler)
+
+    def _init_covariance(self, sampler) -> None:
+        """The adapted distribution's free coordinates and initial covariance."""
+        P = self.n_params
+        var = getattr(sampler, "variances", None)
+        if var is None:
+            raise ValueError(f"update={self.config.update!r} needs a sampler with per-parameter "
+                             f"'variances' (the initial covariance), got "
+                             f"{type(sampler).__name__}")
+        var = np.asarray(var, dtype=float)
+        if var.shape != (P,):
+            raise ValueError(f"sampler.variances has shape {var.shape}, expected ({P},)")
+        tied = getattr(sampler, "tied", None)
+        tied = np.zeros(P, bool) if tied is None else np.asarray(tied, dtype=bool)
+        free = np.flatnonzero((var > 0) & ~tied)
+        if free.size == 0:
+            raise ValueError("no free coordinate to explore (every variance is 0 or tied)")
+        self._free = free
+        self._var0 = var[free].copy()
+        self._cov = CovarianceState.initial(self._var0)
+        self._next_cov: CovarianceState | None = None
+        self._pending_draws: np.ndarray | None = None
+        self._shaper = getattr(sampler, "shape", None)
+        if not callable(self._shaper):
+            self._shaper = None
+        n_noisy = self.config.n_rollouts - (1 if self.config.include_nominal else 0)
+        self._cma = (CmaParameters.standard(free.size, n_noisy)
+                     if self.config.update == "cma-es" else None)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -204,6 +252,29 @@ class Pi2Learner:
     def components(self) -> tuple[str, ...] | None:
         """Cost component names seen so far (immediate, terminal, ``control``, ``total``)."""
         return self._components
+
+    @property
+    def free_indices(self) -> np.ndarray | None:
+        """Indices of the coordinates the adapted covariance lives on (None: not adaptive)."""
+        return self._free.copy() if self._adaptive else None
+
+    @property
+    def covariance(self) -> np.ndarray | None:
+        """``(P, P)`` the current exploration covariance ``sigma^2 C`` of an adaptive
+        update, zero outside the free coordinates (None: not adaptive)."""
+        if not self._adaptive:
+            return None
+        out = np.zeros((self.n_params, self.n_params))
+        out[np.ix_(self._free, self._free)] = self._cov.covariance
+        return out
+
+    @property
+    def covariance_state(self) -> CovarianceState | None:
+        """The adapted distribution (a copy; None: not adaptive)."""
+        if not self._adaptive:
+            return None
+        c = self._cov
+        return CovarianceState(c.C.copy(), float(c.sigma), c.p_c.copy(), c.p_s.copy())
 
     @property
     def n_elite_available(self) -> int:
@@ -265,6 +336,8 @@ class Pi2Learner:
         if c.include_nominal:
             thetas[0] = self._theta
             first = 1
+        if self._adaptive:
+            return self._draw_adapted(generators, thetas, first)
         each = getattr(self.sampler, "sample_each", None)
         if each is not None and len(generators) == c.n_rollouts - first:
             # the same draws as the loop below, bit for bit (DiagonalNoise.sample_each)
@@ -279,6 +352,30 @@ class Pi2Learner:
         eps = thetas - self._theta
         if c.include_nominal:
             eps[0] = 0.0
+        return thetas, eps
+
+    def _draw_adapted(self, generators, thetas: np.ndarray, first: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """``d = sigma B sqrt(ev) z`` on the free coordinates, z from each rollout's
+        stream (``standard_normal(n_free)``), shaped by the sampler if it shapes."""
+        cov = self._cov
+        nf = self._free.size
+        B, ev = eigen_factor(cov.C)
+        if len(generators) != thetas.shape[0] - first:
+            raise ValueError("one noise generator per noisy rollout expected")
+        z = np.empty((len(generators), nf))
+        for i, rng in enumerate(generators):
+            z[i] = rng.standard_normal(nf)
+        draws = np.zeros((thetas.shape[0], self.n_params))
+        draws[first:, self._free] = cov.sigma * (z @ (B * np.sqrt(ev)).T)
+        e = draws[first:]
+        if self._shaper is not None and e.shape[0]:
+            e = np.asarray(self._shaper(self._theta.copy(), e), dtype=float)
+        thetas[first:] = self._clip(self._theta + e)
+        eps = thetas - self._theta
+        if first:
+            eps[0] = 0.0
+        self._pending_draws = draws
         return thetas, eps
 
     @staticmethod
@@ -356,6 +453,9 @@ class Pi2Learner:
            own control cost excluded, Table 1), its own ``lambda_i`` and ``P_{i,r}``,
            time-averaged with the ``(N - i)`` weights and the basis activations
            (:func:`~dsrl_drake.learning.pi2.update.time_averaged_update`).
+           ``"pibb-cma"`` / ``"pi2-cma"`` / ``"cma-es"`` / ``"cem"``: the mean step and the
+           adapted covariance of :mod:`~dsrl_drake.learning.pi2.covariance` (the next
+           ask draws from it; the record gains ``sigma`` and ``cov_trace``).
         5. ``theta <- clip(theta + dtheta)``; keep the best ``n_elite`` finite
            rollouts (new and reused) for the next update.
 
@@ -467,6 +567,12 @@ class Pi2Learner:
         self._theta = self._clip(theta_before + dtheta)
         record = self._record(comp, t.names, t.n_new, theta_before, lam, w, n_failed,
                               t.n_reuse, noiseless)
+        if self._adaptive:
+            self._cov = self._next_cov
+            self._next_cov = None
+            self._pending_draws = None
+            record["sigma"] = float(self._cov.sigma)
+            record["cov_trace"] = float(np.trace(self._cov.covariance))
         self._history.append(record)
         self._components = t.names
         self._keep_elites(t.batch, t.thetas, comp["total"])
@@ -490,8 +596,12 @@ class Pi2Learner:
         """Steps 3-4: ``(dtheta, lambda, weights, n_failed)``."""
         c = self.config
         w, lam, n_failed = cost_weights(S_tot, c.temperature, c.h)
+        if self._adaptive:
+            self._next_cov = self._cov
         if n_failed == S_tot.shape[0]:                        # every rollout failed: skip
             return np.zeros(self.n_params), lam, w, n_failed
+        if self._adaptive:
+            return self._adaptive_delta(batch, ups, eps, S_tot, w, lam, n_failed)
         if c.update == "pibb":
             return w @ eps, lam, w, n_failed
         if batch.states is None:
@@ -501,6 +611,59 @@ class Pi2Learner:
                                               term, ups, batch.states, eps, self._rinv,
                                               c.temperature, c.h)
         return dtheta, lam, w, n_failed
+
+    def _adaptive_delta(self, batch: ResultBatch, ups: np.ndarray, eps: np.ndarray,
+                        S_tot: np.ndarray, w: np.ndarray, lam, n_failed):
+        """Mean step and next covariance of the adaptive updates (module
+        :mod:`~dsrl_drake.learning.pi2.covariance`); the covariance goes to ``_next_cov``."""
+        c = self.config
+        cov = self._cov
+        N = S_tot.shape[0]
+        first = 1 if c.include_nominal else 0
+        n_new = self._pending[0].shape[0]
+        Y = eps.copy()
+        if c.adapt_on == "draws":           # reused elites (rows >= n_new) keep theta^k - theta
+            Y[first:n_new] = self._pending_draws[first:n_new]
+        Yf = Y[:, self._free]
+
+        def smoothed(S_hat: np.ndarray) -> CovarianceState:
+            C = (1.0 - c.covariance_rate) * cov.C + c.covariance_rate * S_hat
+            C = clamp_relative_eigenvalues(C, self._var0, c.eigenvalue_floor,
+                                           c.eigenvalue_ceiling)
+            return CovarianceState(C, 1.0, cov.p_c, cov.p_s)
+
+        if c.update in ("pibb-cma", "pi2-cma"):
+            if c.update == "pibb-cma":
+                dtheta, wc = w @ eps, w
+            else:
+                if batch.states is None:
+                    raise ValueError("update='pi2-cma' needs result.states")
+                q, term = batch.summed()
+                dtheta, lam, w = time_averaged_update(
+                    self.control_matrix, self.basis_activation, q, term, ups, batch.states,
+                    eps, self._rinv, c.temperature, c.h)
+                wc = time_averaged_weights(q, term, ups.sum(axis=1), c.temperature, c.h)
+            wc = wc[first:] / wc[first:].sum()        # the nominal's eps = 0 left out
+            self._next_cov = smoothed(weighted_second_moment(Yf[first:], wc))
+            return dtheta, lam, w, n_failed
+        w_all = np.zeros(N)
+        if c.update == "cem":
+            wc, _ = cem_weights(S_tot[first:], c.elite_fraction)
+            w_all[first:] = wc
+            self._next_cov = smoothed(weighted_second_moment(Yf[first:], wc, center=True))
+            return w_all @ eps, math.nan, w_all, n_failed
+        # cma-es: rank-based weights on the best mu candidates, the CMA-ES update
+        par = self._cma
+        order = rank_order(S_tot[first:])[: par.mu] + first
+        w_all[order] = par.weights
+        st = cma_step(cov, par, Yf[order] / cov.sigma, self._update)
+        if c.eigenvalue_floor > 0 or c.eigenvalue_ceiling is not None:
+            s2 = st.sigma ** 2
+            C_eff = clamp_relative_eigenvalues(s2 * st.C, self._var0, c.eigenvalue_floor,
+                                               c.eigenvalue_ceiling)
+            st = CovarianceState(C_eff / s2, st.sigma, st.p_c, st.p_s)
+        self._next_cov = st
+        return par.weights @ eps[order], math.nan, w_all, n_failed
 
     def _record(self, comp, names, n_new: int, theta_before: np.ndarray, lam, w, n_failed,
                 n_reuse: int, noiseless) -> dict[str, Any]:
@@ -583,6 +746,11 @@ class Pi2Learner:
                                           else list(self._components)),
             "elite_thetas": self._elite_thetas.copy(),
         }
+        if self._adaptive:
+            st["cov_C"] = self._cov.C.copy()
+            st["cov_sigma"] = float(self._cov.sigma)
+            st["cov_p_c"] = self._cov.p_c.copy()
+            st["cov_p_s"] = self._cov.p_s.copy()
         eb = self._elite_batch
         if eb is not None and self._elite_thetas.shape[0]:
             st["elite_cost_names_json"] = json.dumps(list(eb.costs))
@@ -626,6 +794,15 @@ class Pi2Learner:
         obj._components = None if comps is None else tuple(comps)
         elite = np.array(state["elite_thetas"], dtype=float).reshape(-1, obj.n_params)
         obj._elite_thetas = elite
+        if obj._adaptive:
+            nf = obj._free.size
+            C = np.array(get("cov_C"), dtype=float)
+            if C.shape != (nf, nf):
+                raise ValueError(f"learner state cov_C has shape {C.shape}, the sampler's free "
+                                 f"coordinates need ({nf}, {nf})")
+            obj._cov = CovarianceState(C, float(get("cov_sigma")),
+                                       np.array(get("cov_p_c"), dtype=float).reshape(nf),
+                                       np.array(get("cov_p_s"), dtype=float).reshape(nf))
         if elite.shape[0]:
             cn = json.loads(str(get("elite_cost_names_json")))
             tn = json.loads(str(get("elite_terminal_names_json")))
@@ -648,6 +825,8 @@ def _batch_key(lr: Pi2Learner, t: _Tell):
     """What learners told as one computation must share (None: told on its own)."""
     c, cm, st = lr.config, lr.control_matrix, t.batch.states
     needs = lr._has_control_cost or c.update == "pi2"
+    if lr._adaptive:
+        return None
     if type(lr) is not Pi2Learner or type(cm) is not GmrControlModel or st is None \
             or not needs or t.batch.n_steps == 0:
         return None
