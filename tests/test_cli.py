@@ -108,3 +108,13 @@ def test_the_learn_bar_shows_the_final_cost_of_the_summary(tmp_path, capsys):
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     err = capsys.readouterr().err
     assert f"final cost {summary['final_total']:.6g}" in err
+
+
+def test_rollout_bar_counts_each_backend_call_from_zero(capsys):
+    from dsrl_drake.cli.main import _rollout_bar
+
+    cb = _rollout_bar("rollouts")
+    for done, total in ((2, 8), (8, 8), (4, 20), (20, 20)):
+        cb(done, total)
+    err = capsys.readouterr().err
+    assert "8/8" in err and "20/20" in err and "4/20" in err

@@ -188,6 +188,24 @@ def test_pool_results_do_not_depend_on_chunking(scen, pools, name):
                 scen["in_process"][name].run(scen["thetas"][name][order], SEEDS[order]))
 
 
+def test_pool_reports_progress_per_chunk_and_not_for_retries(scen, pools):
+    """on_progress(done, total) after each first-round chunk: increasing, ending at N;
+    results unchanged by the hook."""
+    pool = pools("ref_numpy", 2)
+    calls = []
+    pool.on_progress = lambda done, total: calls.append((done, total))
+    pool.chunk = 2
+    try:
+        tb = pool.run(scen["thetas"]["ref_numpy"], SEEDS)
+    finally:
+        pool.chunk, pool.on_progress = None, None
+    assert_same(tb, scen["expected"]["ref_numpy"])
+    n_chunks = -(-N_ROLLOUTS // 2)
+    assert [t for _, t in calls] == [N_ROLLOUTS] * n_chunks
+    done = [d for d, _ in calls]
+    assert done == sorted(done) and done[-1] == N_ROLLOUTS and done[0] == 2
+
+
 @pytest.mark.parametrize("name", ["pm_drake", "pm_numpy", "ref_drake", "ref_numpy"])
 def test_situations_pick_one_situation_per_rollout_and_travel_to_the_pool(scen, pools, name):
     """``run(thetas, seeds, situations)``: rollout r runs in situation situations[r] only

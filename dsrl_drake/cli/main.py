@@ -130,6 +130,28 @@ def _progress_bar(desc: str):
     return progress
 
 
+def _rollout_bar(desc: str = "rollouts"):
+    """A ``rollout_progress(done, total)`` callback: a second bar with rate and ETA over
+    the rollouts of each backend call (an update, the final evaluation)."""
+    from tqdm import tqdm
+
+    bar = None
+    last = 0
+
+    def progress(done: int, total: int) -> None:
+        nonlocal bar, last
+        if bar is None:
+            bar = tqdm(total=total, desc=desc, unit="rollout", position=1, leave=False,
+                       dynamic_ncols=True)
+        elif done <= last or bar.total != total:
+            bar.reset(total=total)
+        bar.n = done
+        last = done
+        bar.refresh()
+
+    return progress
+
+
 def cmd_learn(args) -> int:
     from dsrl_drake.runs import run_learning
 
@@ -139,6 +161,7 @@ def cmd_learn(args) -> int:
             raise ValueError("--resume RUN_DIR takes no CONFIG or --out: the run directory "
                              "holds its config")
         run_dir = run_learning(resume=args.resume, progress=progress, force=args.force,
+                               rollout_progress=_rollout_bar(),
                                allow_config_change=args.allow_config_change)
     else:
         if not args.config:
@@ -147,6 +170,7 @@ def cmd_learn(args) -> int:
         if args.allow_config_change:
             raise ValueError("--allow-config-change applies to --resume only")
         run_dir = run_learning(config=args.config, out=args.out, progress=progress,
+                               rollout_progress=_rollout_bar(),
                                force=args.force)
     print(f"run directory: {run_dir}")
     return 0

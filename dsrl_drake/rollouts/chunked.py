@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -136,6 +137,17 @@ class ChunkedBackend(ABC):
         self._n_params = spec.n_params
         self._template_batch: TrajectoryBatch | None = None
         self._closed = False
+        #: ``on_progress(done, total)``, optional: called as the chunks of a run's first
+        #: round finish (rollouts done of the run's ``total``; retries not counted)
+        self.on_progress: Callable[[int, int], None] | None = None
+        self._progress: list[int] | None = None
+
+    def _chunk_done(self, n: int) -> None:
+        """Subclasses call this as each first-round chunk of ``n`` rollouts settles."""
+        if self._progress is None or self.on_progress is None:
+            return
+        self._progress[0] += int(n)
+        self.on_progress(min(self._progress[0], self._progress[1]), self._progress[1])
 
     # -------------------------------------------------------------- subclass API
     @abstractmethod
@@ -204,7 +216,12 @@ class ChunkedBackend(ABC):
         # round 1: every rollout, in chunks
         tasks = self.chunks(N)
         suspects: list[int] = []
-        for task, out in zip(tasks, self._execute(tasks, thetas, seeds, situations, st)):
+        self._progress = [0, N]
+        try:
+            round1 = self._execute(tasks, thetas, seeds, situations, st)
+        finally:
+            self._progress = None
+        for task, out in zip(tasks, round1):
             self._raise_build_error(out)
             if out.kind == "ok":
                 suspects += store(out.result)

@@ -297,7 +297,9 @@ class ProcessPoolBackend(ChunkedBackend):
             lost = [f for f in done if isinstance(f.exception(), BrokenProcessPool)]
             lost_rollouts = sorted(int(r) for f in lost for r in tasks[inflight[f]])
             for f in done:
-                settle(inflight.pop(f), f, len(lost))
+                i = inflight.pop(f)
+                settle(i, f, len(lost))
+                self._chunk_done(len(tasks[i]))
             if broken:
                 stats.worker_deaths += 1
                 stats.note(f"a worker died; rollouts lost: {lost_rollouts}")

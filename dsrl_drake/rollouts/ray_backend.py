@@ -330,6 +330,7 @@ class RayBackend(ChunkedBackend):
                     outcomes[i] = Outcome("error", result=res, message=res.error)
                 else:
                     outcomes[i] = Outcome("ok", result=res)
+            self._chunk_done(len(tasks[i]))
             idle.append(a)
         return outcomes
 

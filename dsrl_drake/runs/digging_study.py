@@ -346,11 +346,21 @@ class DiggingStudy:
                 elif "final_total" in rec:
                     self._stage_time("learning_finalize", time.perf_counter() - marks["t"], 1)
 
+            rbar = tqdm(total=0, desc="  rollouts", unit="rollout", leave=False, position=1)
+
+            def rollouts(d, total, rbar=rbar):
+                if d <= rbar.n or rbar.total != total:
+                    rbar.reset(total=total)
+                rbar.n = d
+                rbar.refresh()
+
             if (rd / "checkpoint.npz").is_file() or (rd / "config.yaml").is_file():
-                run_learning(resume=rd, progress=progress, stop_after=stop)
+                run_learning(resume=rd, progress=progress, rollout_progress=rollouts,
+                             stop_after=stop)
             else:
                 run_learning(self.run_config_for(s0, seed, learn=True), out=rd,
-                             progress=progress, stop_after=stop)
+                             progress=progress, rollout_progress=rollouts, stop_after=stop)
+            rbar.close()
             bar.close()
             if (rd / "summary.json").is_file():
                 s = json.loads((rd / "summary.json").read_text())

@@ -53,6 +53,7 @@ def run_learning(config: str | os.PathLike | dict | None = None, *,
                  out: str | os.PathLike | None = None,
                  resume: str | os.PathLike | None = None,
                  progress: Callable[[int, int, dict], None] | None = None,
+                 rollout_progress: Callable[[int, int], None] | None = None,
                  stop_after: int | None = None, force: bool = False,
                  allow_config_change: Sequence[str] = ()) -> Path:
     """Run (or resume) one learning job and write its run directory.
@@ -72,6 +73,10 @@ def run_learning(config: str | os.PathLike | dict | None = None, *,
         Called once before the first update of this call (``record`` ``{}``), after
         every update (its history record), and after the finalize with
         ``{"final_total": ...}`` (the summary's final cost).
+    rollout_progress : callable(done, total), optional
+        Called as the rollouts of each backend call finish (an update's rollouts, then
+        the final evaluation's), with a process pool or Ray (``parallel: pool | ray``);
+        in-process backends do not report.
     stop_after : int, optional
         Stop after this many updates of this call (for tests of resumption).
     force : bool
@@ -110,6 +115,7 @@ def run_learning(config: str | os.PathLike | dict | None = None, *,
                 problem = build_problem(cfg, policy=_stored_policy(rundir),
                                         demos=rundir.demos())
             with contextlib.closing(problem.backend):  # pool / Ray workers end with the run
+                _attach_rollout_progress(problem, rollout_progress)
                 _learn(cfg, rundir, problem, state, progress, stop_after)
         return rundir.path
     cfg = load_config(config)
@@ -119,8 +125,15 @@ def run_learning(config: str | os.PathLike | dict | None = None, *,
     with contextlib.closing(problem.backend):
         with rundir.lock(force=force):
             RunDir.create(rundir.path, cfg.to_data())
+            _attach_rollout_progress(problem, rollout_progress)
             _learn(cfg, rundir, problem, None, progress, stop_after)
     return rundir.path
+
+
+def _attach_rollout_progress(problem: Problem, cb: Callable[[int, int], None] | None) -> None:
+    """Per-rollout progress from a pool / Ray backend (``ChunkedBackend.on_progress``)."""
+    if cb is not None and hasattr(problem.backend, "on_progress"):
+        problem.backend.on_progress = cb
 
 
 def _stored_policy(rundir: RunDir):
