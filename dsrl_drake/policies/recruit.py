@@ -300,8 +300,7 @@ def push_coverage(policy: GmrPolicy, states, weights, *, covered: float = 0.5
     step i. A step is uncovered when the features' total activation there,
     :func:`coverage` ``a(x*_i)``, is below ``covered`` (0.5: beyond ~1.2 standard
     deviations of every Gaussian). The statistic is the uncovered share of the push,
-
-        u = sum_i |d_i| [a(x*_i) < covered] / sum_i |d_i|   in [0, 1].
+    ``u = sum_i |d_i| [a(x*_i) < covered] / sum_i |d_i|`` in [0, 1].
 
     When to recruit (the rule of ``experiments/recruitment.py``): ``u`` above a
     threshold (0.5) in each of ``patience`` (10) consecutive updates while the
