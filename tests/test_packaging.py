@@ -2,7 +2,8 @@
 
 The wheel test builds the wheel, installs it (``--no-deps``) into a fresh venv that
 sees this environment's already-installed dependencies (a ``.pth`` line, so only our
-wheel is new) and runs ``dsrl demo --no-digging`` from an empty folder: models,
+wheel is new) and runs ``dsrl demo --no-digging`` and every tutorial of ``examples/``
+from an empty folder: models,
 diagrams, shipped configs and data must come from the installed package.
 """
 
@@ -102,3 +103,11 @@ def test_non_editable_wheel_runs_the_demo_from_an_empty_folder(tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     assert (work / "demo" / "nshape_viapoints" / "summary.json").is_file()
     assert not (work / "models").exists()  # nothing copied next to the user
+    # every tutorial, copied next to the user, runs against the installed wheel
+    for tut in sorted((ROOT / "examples").glob("[0-9][0-9]_*.py")):
+        (work / tut.name).write_text(tut.read_text())
+        run = subprocess.run([str(py), tut.name], cwd=work, capture_output=True, text=True,
+                             env=dict(env, DSRL_TUTORIAL_QUICK="1", MPLBACKEND="Agg"),
+                             timeout=600)
+        assert run.returncode == 0, f"{tut.name}: {run.stderr[-3000:]}"
+        assert (work / "runs" / "tutorials" / tut.stem).is_dir(), tut.name
