@@ -63,8 +63,9 @@ def _smoke(reg: dict, out: Path) -> tuple[dict, str, dict, dict]:
 
 def main(argv: list[str] | None = None) -> dict | None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=str(ROOT / "results" / "fig16_17_digging"),
-                    help="study directory (default: results/fig16_17_digging)")
+    ap.add_argument("--out", default=None,
+                    help="study directory (default: results/fig16_17_digging; with --smoke "
+                         "runs/fig16_17_digging_smoke)")
     ap.add_argument("--registration", default=str(REGISTRATION),
                     help="pre-registration YAML (default: the committed one)")
     ap.add_argument("--stages", default=",".join(STAGES),
@@ -80,7 +81,8 @@ def main(argv: list[str] | None = None) -> dict | None:
     args = ap.parse_args(argv)
     try:
         reg, sha = load_preregistration(args.registration)
-        out = Path(args.out)
+        out = Path(args.out) if args.out else Path("runs/fig16_17_digging_smoke") \
+            if args.smoke else ROOT / "results" / "fig16_17_digging"
         out.mkdir(parents=True, exist_ok=True)
         run_cfg = load_yaml(ROOT / reg["learning"]["config"]) if not args.smoke else \
             load_yaml(CONFIGS / "fig16_17_digging.yaml")

@@ -177,6 +177,10 @@ def test_fig16_17_study_smoke_budget_and_resume(tmp_path):
     run = json.loads((out / "runs" / "s0_150_seed0" / "summary.json").read_text())
     assert tot["initial"][0] == pytest.approx(run["initial"]["per_bed"][0], rel=1e-12)
     assert tot["final"][0] == pytest.approx(run["final"]["per_bed"][0], rel=1e-12)
+    ch = att["change"]
+    assert ch["total"] == pytest.approx(tot["final"][0] - tot["initial"][0], abs=1e-12)
+    assert ch["shapley_stiffness"] + ch["shapley_trajectory"] == pytest.approx(ch["total"],
+                                                                            abs=1e-12)
     hist = json.loads((out / "runs" / "s0_150_seed0" / "history.json").read_text())
     assert {"payload", "mean_stiffness", "situations"} <= set(hist[0])
     assert hist[0]["situations"][0] in (0, 1)          # a training bed

@@ -151,16 +151,45 @@ class DiggingStudy:
         self._check_registration()
 
     # ---------------------------------------------------------------- bookkeeping
+    def inputs(self) -> dict:
+        """Fingerprints of everything besides the registration a result depends on: the
+        learning config, the scene, every bed and demonstration file, the overrides."""
+        from dsrl_drake.resources import resolve_path
+
+        def digest(obj) -> str:
+            return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()
+                                  ).hexdigest()
+
+        def file_digest(p) -> str:
+            return hashlib.sha256(resolve_path(p).read_bytes()).hexdigest()
+
+        files = {str(b): file_digest(b) for b in self.scene["beds"]}
+        demos = self.scene.get("demos")
+        if demos:
+            files[str(demos)] = file_digest(demos)
+        return {"run_config": digest(self.run_config), "scene": digest(
+            {k: v for k, v in self.scene.items() if k != "beds"}), "files": files,
+            "overrides": self.overrides}
+
     def _check_registration(self) -> None:
         path = self.out / "registration.json"
+        inputs = self.inputs()
         if path.is_file():
             old = json.loads(path.read_text())
             if old["sha256"] != self.sha:
                 raise ConfigError(f"{self.out} holds a study registered as {old['sha256'][:12]}"
                                   f"; this registration is {self.sha[:12]}: use a new --out")
+            if "inputs" not in old:  # a study begun before inputs were fingerprinted
+                old["inputs"] = inputs
+                write_json(path, old)
+            elif old["inputs"] != inputs:
+                changed = sorted(k for k in inputs if old["inputs"].get(k) != inputs[k])
+                raise ConfigError(f"{self.out}: the study's inputs changed since it began "
+                                  f"({', '.join(changed)}): results would mix; restore them "
+                                  f"or use a new --out")
         else:
             write_json(path, {"sha256": self.sha, "registration": self.reg,
-                              "overrides": self.overrides})
+                              "overrides": self.overrides, "inputs": inputs})
 
     def _stage_time(self, stage: str, seconds: float, done_units: int) -> None:
         path = self.out / "stages.json"
@@ -281,7 +310,7 @@ class DiggingStudy:
         rows = []
         for s in self.reg["sweep"]["stiffness"]:
             path = self.out / "sweep" / f"s_{float(s):g}.json"
-            rows.append(self._unit("sweep", path, self._estimate("sweep", 300.0),
+            rows.append(self._unit("sweep", path, self._estimate("sweep", 900.0),
                                    lambda s=s: self._sweep_point(float(s))))
             self.say(f"sweep: s = {float(s):g} N/m, mean total {rows[-1]['mean']:.3f}")
         return rows
@@ -320,8 +349,8 @@ class DiggingStudy:
             if (rd / "summary.json").is_file():
                 self._check_run(rd)
                 continue
-            per_update = self._estimate("learning_update", 120.0)
-            finalize = self._estimate("learning_finalize", 240.0)
+            per_update = self._estimate("learning_update", 300.0)
+            finalize = self._estimate("learning_finalize", 600.0)
             done = _updates_done(rd)
             left = n_up - done
             room = self.budget.left() - finalize
@@ -387,7 +416,7 @@ class DiggingStudy:
             if not (rd / "summary.json").is_file():
                 continue
             path = self.out / "attribution" / f"s0_{s0:g}_seed{seed}.json"
-            self._unit("attribution", path, self._estimate("attribution", 200.0),
+            self._unit("attribution", path, self._estimate("attribution", 400.0),
                        lambda rd=rd, s0=s0, seed=seed: self._attribute(rd, s0, seed, a))
 
     def _attribute(self, rd: Path, s0: float, seed: int, a: dict) -> dict:
@@ -402,26 +431,27 @@ class DiggingStudy:
         thetas = {"final": th_f, "initial": th_0,
                   "stiffness_reset": np.where(stiff, th_0, th_f),
                   "trajectory_reset": np.where(stiff, th_f, th_0)}
+        beds = [int(b) for b in a["beds"]]
+        summary = json.loads((rd / "summary.json").read_text())
+        col = {b: j for j, b in enumerate(summary["eval_beds"])}
+        if any(b not in col for b in beds):
+            raise ConfigError(f"attribution beds {beds} are not all evaluation beds of {rd}")
         cfg = self.run_config_for(s0, seed, learn=True)
-        cfg["scenario"]["eval_beds"] = [int(b) for b in a["beds"]]
+        cfg["scenario"]["eval_beds"] = beds
         problem = build_problem(load_config(cfg), policy=initial, demos=run.demos())
-        try:
-            _, comp = evaluate_on_beds(problem, np.stack(list(thetas.values())))
+        try:  # only the two mixed thetas: final and initial are in the run's summary
+            _, comp = evaluate_on_beds(problem, np.stack([thetas["stiffness_reset"],
+                                                          thetas["trajectory_reset"]]))
         finally:
             problem.backend.close()
         comp.pop("payload")
-        total = sum(comp.values())
-        out = {k: total[i].tolist() for i, k in enumerate(thetas)}
-        d_total = float(np.nanmean(total[0] - total[1]))
-        d_stiff = float(np.nanmean(total[0] - total[3]))  # final - (only trajectory kept)
-        d_traj = float(np.nanmean(total[0] - total[2]))
-        return {"s0": s0, "seed": seed, "beds": [int(b) for b in a["beds"]], "total": out,
+        mixed = sum(comp.values())
+        out = {"final": [summary["final"]["per_bed"][col[b]] for b in beds],
+               "initial": [summary["initial"]["per_bed"][col[b]] for b in beds],
+               "stiffness_reset": mixed[0].tolist(), "trajectory_reset": mixed[1].tolist()}
+        return {"s0": s0, "seed": seed, "beds": beds, "total": out,
                 "n_params": {"stiffness": int(stiff.sum()), "trajectory": int((~stiff).sum())},
-                "change": {"total": d_total,
-                           "due_to_stiffness": float(np.nanmean(total[2] - total[1])),
-                           "due_to_trajectory": float(np.nanmean(total[3] - total[1])),
-                           "lost_without_stiffness": -d_traj, "lost_without_trajectory":
-                           -d_stiff}}
+                "change": attribution_change(out)}
 
     # ---------------------------------------------------------------- report
     def report(self) -> dict:
@@ -435,6 +465,29 @@ class DiggingStudy:
         except ImportError:  # pragma: no cover - matplotlib is a dependency
             pass
         return summary
+
+
+def attribution_change(total: dict) -> dict:
+    """The cost change of learning split over the stiffness and trajectory blocks.
+
+    ``total``: per-bed totals of ``final`` (both blocks learned), ``initial`` (neither),
+    ``stiffness_reset`` (stiffness back to initial: only the trajectory learned) and
+    ``trajectory_reset`` (only the stiffness learned). ``only_stiffness`` /
+    ``only_trajectory``: the change with one block learned; ``interaction``: what the two
+    do together beyond their sum; ``shapley_*``: the order-free split (the mean of the
+    block's effect added first and added last), which sums to ``total``.
+    """
+    T0, T1 = np.asarray(total["final"], float), np.asarray(total["initial"], float)
+    Ts = np.asarray(total["trajectory_reset"], float)   # stiffness learned only
+    Tt = np.asarray(total["stiffness_reset"], float)    # trajectory learned only
+    d = float(np.nanmean(T0 - T1))
+    only_s, only_t = float(np.nanmean(Ts - T1)), float(np.nanmean(Tt - T1))
+    sh_s = 0.5 * (only_s + float(np.nanmean(T0 - Tt)))
+    sh_t = 0.5 * (only_t + float(np.nanmean(T0 - Ts)))
+    return {"total": d, "only_stiffness": only_s, "only_trajectory": only_t,
+            "interaction": d - only_s - only_t, "shapley_stiffness": sh_s,
+            "shapley_trajectory": sh_t,
+            "share_stiffness": sh_s / d if d != 0 else float("nan")}
 
 
 def _updates_done(rd: Path) -> int:
@@ -512,12 +565,17 @@ def variance_analysis(problem: Any, cache: Path, beds: list[int], v: dict, reg: 
     w_seed, _, _ = cost_weights(totals[np.arange(n_r), assign], rule, h)   # (n_a, n_r)
     eta_bed = _eta_squared(w_seed.ravel(), assign.ravel(), n_b)
     eta_rollout = _eta_squared(w_seed.ravel(), np.tile(np.arange(n_r), n_a), n_r)
-    cost_var_bed = _eta_squared(totals.ravel(), np.tile(np.arange(n_b), n_r), n_b)
+    # the cost matrix's two-way split, over the rollouts that ran on every bed
+    fin = np.all(np.isfinite(totals), axis=1)
+    tf = totals[fin]
+    cost_var_bed = _eta_squared(tf.ravel(), np.tile(np.arange(n_b), tf.shape[0]), n_b)
+    failed = [int(r) for r in np.flatnonzero(~np.all(np.isfinite(totals), axis=1))]
     return {"s0": float(v["s0"]), "seed": seed, "beds": beds, "n_rollouts": n_r,
             "n_assignments": n_a, "totals": totals.tolist(),
+            "failed_rollouts": failed,
             "cost_eta2_bed": cost_var_bed,
-            "cost_eta2_rollout": _eta_squared(totals.ravel(), np.repeat(np.arange(n_r), n_b),
-                                              n_r),
+            "cost_eta2_rollout": _eta_squared(tf.ravel(), np.repeat(np.arange(tf.shape[0]),
+                                                                    n_b), tf.shape[0]),
             "weights_eta2_bed_seed_mode": eta_bed,
             "weights_eta2_rollout_seed_mode": eta_rollout,
             "ideal_delta_norm": float(np.linalg.norm(d_ideal / scale)),
@@ -559,16 +617,17 @@ def study_report(study: DiggingStudy) -> dict:
     for s in reg["sweep"]["stiffness"]:
         p = out / "sweep" / f"s_{float(s):g}.json"
         if p.is_file():
-            sweep[float(s)] = json.loads(p.read_text())
+            sweep[float(s)] = _stamped(p, study.sha)
     svals = sorted(sweep)
     summary: dict[str, Any] = {"registration": study.sha, "alpha": alpha,
                                "complete": False, "stages": _read(out / "stages.json")}
     if (out / "variance.json").is_file():
-        v = json.loads((out / "variance.json").read_text())
+        v = _stamped(out / "variance.json", study.sha)
         summary["variance_reduction"] = {k: v[k] for k in (
             "cost_eta2_bed", "cost_eta2_rollout", "weights_eta2_bed_seed_mode",
             "weights_eta2_rollout_seed_mode", "ideal_delta_norm", "seed_mode", "update_mode",
-            "definitions", "n_assignments", "beds", "s0", "seed")}
+            "definitions", "n_assignments", "beds", "s0", "seed") if k in v}
+        summary["variance_reduction"]["failed_rollouts"] = v.get("failed_rollouts")
     # ------------------------------------------------------------ sweep (Fig. 17)
     rows = []
     for s in svals:
@@ -600,8 +659,8 @@ def study_report(study: DiggingStudy) -> dict:
             s = json.loads(p.read_text())
             s["seed"] = seed
             att = out / "attribution" / f"s0_{s0:g}_seed{seed}.json"
-            if att.is_file():
-                s["attribution"] = json.loads(att.read_text())["change"]
+            if att.is_file():  # recomputed from the stored totals (one definition)
+                s["attribution"] = attribution_change(_stamped(att, study.sha)["total"])
             runs[s0].append(s)
     n_reg = len(reg["learning"]["seeds"])
     learning = {}
@@ -628,13 +687,24 @@ def study_report(study: DiggingStudy) -> dict:
             sw = np.asarray(sweep[s0]["total"], float)[ev]
             d["initial_matches_sweep"] = float(np.nanmax(np.abs(ini - sw[None])))
         if any("attribution" in r for r in rs):
-            d["attribution"] = {k: float(np.mean([r["attribution"][k] for r in rs
-                                                  if "attribution" in r]))
-                                for k in ("total", "due_to_stiffness", "due_to_trajectory")}
-            d["attribution"]["n_seeds"] = sum("attribution" in r for r in rs)
+            keys = ("total", "only_stiffness", "only_trajectory", "interaction",
+                    "shapley_stiffness", "shapley_trajectory")
+            att = [r["attribution"] for r in rs if "attribution" in r]
+            d["attribution"] = {k: float(np.mean([a[k] for a in att])) for k in keys}
+            d["attribution"]["per_seed_shapley_stiffness"] = [a["shapley_stiffness"]
+                                                              for a in att]
+            d["attribution"]["n_seeds"] = len(att)
         learning[f"{s0:g}"] = d
         d["_fin"], d["_ini"] = fin, ini
+        d["_per_seed"] = {
+            "payload": [r["final"]["payload"] - r["initial"]["payload"] for r in rs],
+            "mean_stiffness": [r["final"]["mean_stiffness"] - r["initial"]["mean_stiffness"]
+                               for r in rs],
+            "force": [r["final"]["components"]["force"] - r["initial"]["components"]["force"]
+                      for r in rs]}
     # ------------------------------------------------------------ tests
+    scope = (f"sign-flip p: the {len(ev)} evaluation beds as given (seeds random); CI: "
+             f"crossed bootstrap, seeds and beds both random (new beds)")
     tests, fam = {}, []
     for t in reg["tests"].get("family", []):
         s0 = float(t["s0"])
@@ -648,15 +718,26 @@ def study_report(study: DiggingStudy) -> dict:
                                  reference=t["reference"] if t["reference"] == "initial"
                                  else f"best constant s = {best}")
         fam.append(t["id"])
-    ready = [k for k in fam if tests[k].get("p") is not None and tests[k]["complete"]]
-    if len(ready) == len(fam) and fam:
-        adj = holm([tests[k]["p"] for k in fam])
+    # Holm runs once every family claim has all its registered seeds; a claim with a
+    # seed of more than 2 failed beds enters with p = 1 and is "undecided" (registered).
+    present = bool(fam) and all(tests[k].get("all_seeds") for k in fam)
+    if present:
+        adj = holm([tests[k]["p"] if not tests[k]["too_many_failures"] else 1.0
+                    for k in fam])
         for k, a in zip(fam, adj):
             tests[k]["p_holm"] = float(a)
     for k in fam:
         t = tests[k]
-        t["verdict"] = verdict(t.get("p_holm"), t.get("ci"), alpha=alpha) \
-            if t["complete"] else "pending"
+        t["scope"] = scope
+        if not present:  # interim: no final-sounding verdict before Holm has run
+            t["verdict"] = "pending"
+            if t.get("p") is not None:
+                t["provisional"] = verdict(None, t["ci"], alpha=alpha)
+        elif t["too_many_failures"]:
+            t["verdict"] = "undecided"
+            t["reason"] = "a seed has more than 2 failed evaluation beds"
+        else:
+            t["verdict"] = verdict(t["p_holm"], t["ci"], alpha=alpha)
     for t in reg["tests"].get("intersection_union", []):
         s0 = float(t["s0"])
         d = learning.get(f"{s0:g}")
@@ -666,18 +747,34 @@ def study_report(study: DiggingStudy) -> dict:
                 comps[f"{s:g}"] = _paired(d, np.asarray(sweep[s]["total"], float)[ev][None],
                                           n_reg, n_boot, level, ci_seed,
                                           reference=f"constant s = {s:g}")
-        res = {"components": {k: c.get("p") for k, c in comps.items()},
-               "complete": bool(comps) and all(c["complete"] for c in comps.values())}
+        res = {"components": {k: {"p": c.get("p"), "mean_difference":
+                                  c.get("mean_difference"), "ci": c.get("ci")}
+                              for k, c in comps.items()},
+               "scope": scope,
+               "note": "registered outside the Holm family (an IUT needs no multiplicity "
+                       "correction); it implies the best-constant claim of the same s0, so "
+                       "read it with that claim's Holm-adjusted verdict ('gated')"}
+        all_seeds = bool(comps) and all(c.get("all_seeds") for c in comps.values())
         if comps and all(c.get("p") is not None for c in comps.values()):
             res["p"] = intersection_union([c["p"] for c in comps.values()])
-            worst = max(comps, key=lambda k: comps[k]["p"])
+            # binding: the largest p, ties broken by the smallest margin
+            worst = max(comps, key=lambda k: (comps[k]["p"], comps[k]["mean_difference"]))
             res["binding_constant"] = float(worst)
             res["ci_binding"] = comps[worst]["ci"]
-            res["verdict"] = verdict(res["p"], None, alpha=alpha) if res["complete"] \
-                else "pending"
-            if res["complete"] and res["verdict"] != "yes" and any(
-                    c["ci"][0] >= 0 for c in comps.values()):
+            failures = any(c["too_many_failures"] for c in comps.values())
+            if not all_seeds:
+                res["verdict"] = "pending"
+            elif failures:
+                res["verdict"] = "undecided"
+            elif res["p"] <= alpha:
+                res["verdict"] = "yes"
+            elif comps[worst]["ci"][0] >= 0:  # the binding comparison's CI excludes "<"
                 res["verdict"] = "no"
+            else:
+                res["verdict"] = "undecided"
+            gate = tests.get(f"learned_lt_best_constant_{s0:g}", {}).get("verdict")
+            res["verdict_gated"] = res["verdict"] if res["verdict"] != "yes" or \
+                gate == "yes" else "undecided (gated: the best-constant claim is not yes)"
         else:
             res["verdict"] = "pending"
         tests[t["id"]] = res
@@ -686,14 +783,19 @@ def study_report(study: DiggingStudy) -> dict:
         d = learning.get(f"{float(t['s0']):g}")
         if d is None:
             continue
-        q = d[t["quantity"]]
-        desc[t["id"]] = {**q, "direction": t["direction"],
+        key = t["quantity"]
+        q = d[key]
+        per_seed = np.asarray(d["_per_seed"][key], float)        # final - initial per seed
+        desc[t["id"]] = {**q, "direction": t["direction"], "quantity": _QUANTITY.get(key, key),
                          "holds_on_mean": bool(q["final"] > q["initial"]) if
                          t["direction"] == "greater" else bool(q["final"] < q["initial"]),
-                         "n_seeds": d["n_seeds"]}
+                         "per_seed_change": per_seed.tolist(),
+                         "ci_change": list(_ci1(per_seed, n_boot, level, ci_seed)),
+                         "p_unadjusted": sign_flip_test(per_seed, t["direction"]),
+                         "n_seeds": d["n_seeds"], "note": "descriptive: no Holm"}
     for d in learning.values():
-        d.pop("_fin")
-        d.pop("_ini")
+        for k in ("_fin", "_ini", "_per_seed"):
+            d.pop(k)
     summary.update(learning=learning, tests=tests, descriptive=desc,
                    smallest_p=smallest_sign_flip_p(n_reg),
                    note=f"exact one-sided sign-flip tests over {n_reg} seeds: p >= "
@@ -704,24 +806,35 @@ def study_report(study: DiggingStudy) -> dict:
     return summary
 
 
+_QUANTITY = {"force": "force cost term (Rey Eq. (35)), not the force in N",
+             "mean_stiffness": "mean stiffness along the rollout (N/m)",
+             "payload": "payload (N)"}
+
+
 def _paired(d: dict | None, ref: np.ndarray | None, n_reg: int, n_boot: int, level: float,
             seed: int, reference: str) -> dict:
-    """One-sided sign-flip test of mean_beds(final) - mean_beds(reference) < 0 per seed."""
+    """One-sided sign-flip test of mean_beds(final) - mean_beds(reference) < 0 per seed.
+
+    A seed's failed beds are dropped from both sides of its pair; a seed with no bed
+    left counts as no evidence (difference 0).
+    """
     if d is None or ref is None:
-        return {"reference": reference, "complete": False, "n_seeds": 0}
+        return {"reference": reference, "all_seeds": False, "n_seeds": 0}
     fin = d["_fin"]
     diff = fin - ref                          # (seeds, beds); ref (1 | seeds, beds)
     ok = np.isfinite(diff)
     bad = (~ok).sum(1)
-    per_seed = np.array([np.mean(row[m]) for row, m in zip(diff, ok)])
+    per_seed = np.array([np.mean(row[m]) if m.any() else 0.0 for row, m in zip(diff, ok)])
     res = {"reference": reference, "n_seeds": int(len(per_seed)),
-           "complete": bool(len(per_seed) == n_reg and np.all(bad <= 2)),
+           "all_seeds": bool(len(per_seed) == n_reg),
+           "too_many_failures": bool(np.any(bad > 2)),
            "mean_difference": float(np.mean(per_seed)),
            "per_seed_difference": per_seed.tolist(), "n_failed_beds": bad.tolist()}
     res["p"] = sign_flip_test(per_seed, "less")
-    filled = np.where(ok, diff, np.nanmean(diff))
+    filled = np.where(ok, diff, np.nanmean(diff) if ok.any() else 0.0)
     res["ci"] = list(crossed_bootstrap_ci(filled, n_boot=n_boot, level=level, seed=seed)) \
         if len(per_seed) > 1 else [float(per_seed[0])] * 2
+    res["ci_excludes_zero"] = bool(res["ci"][1] < 0 or res["ci"][0] > 0)
     return res
 
 
@@ -735,6 +848,14 @@ def _ci1(v: np.ndarray, n_boot: int, level: float, seed: int) -> tuple[float, fl
 def _ci2(m: np.ndarray, n_boot: int, level: float, seed: int) -> tuple[float, float]:
     m = np.where(np.isfinite(m), m, np.nanmean(m))
     return crossed_bootstrap_ci(m, n_boot=n_boot, level=level, seed=seed)
+
+
+def _stamped(p: Path, sha: str) -> dict:
+    """A unit result, refused unless computed under registration ``sha``."""
+    res = json.loads(p.read_text())
+    if res.get("registration") != sha:
+        raise ConfigError(f"{p} was computed under another registration")
+    return res
 
 
 def _read(p: Path) -> Any:

@@ -1,0 +1,148 @@
+"""The digging study's report on a synthetic study directory (no simulation).
+
+Pins what the statistics say for planted results: the Holm family, the failure rule,
+the intersection-union test and its binding constant, the block attribution labels.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from dsrl_drake.runs.digging_study import DiggingStudy, attribution_change, study_report
+
+SEEDS = list(range(8))
+EVAL = [2, 3, 4, 5]
+
+
+def _registration():
+    return {
+        "version": 1, "alpha": 0.05,
+        "beds": {"training": [0], "selection": [1], "evaluation": EVAL},
+        "sweep": {"stiffness": [100, 200, 300]},
+        "learning": {"s0": [100, 300], "seeds": SEEDS, "evaluate": "evaluation"},
+        "confidence_intervals": {"level": 0.95, "n_boot": 500, "seed": 0},
+        "tests": {
+            "family": [
+                {"id": "final_lt_initial_100", "s0": 100, "reference": "initial"},
+                {"id": "final_lt_initial_300", "s0": 300, "reference": "initial"},
+                {"id": "learned_lt_best_constant_100", "s0": 100,
+                 "reference": "best_constant"},
+                {"id": "learned_lt_best_constant_300", "s0": 300,
+                 "reference": "best_constant"}],
+            "intersection_union": [{"id": "learned_lt_every_constant_100", "s0": 100}],
+            "descriptive": [{"id": "stiffness_rises_100", "s0": 100,
+                             "quantity": "mean_stiffness", "direction": "greater"}]}}
+
+
+def _study(tmp_path, sweep_totals, finals, fail=None):
+    """A study directory with planted sweep (s -> per-bed totals over beds 0..5) and
+    final per-eval-bed totals per (s0, seed)."""
+    beds = []
+    for i in range(6):
+        p = tmp_path / f"bed_{i}.npz"
+        p.write_bytes(bytes([i]))
+        beds.append(str(p))
+    study = DiggingStudy(_registration(), "sha", tmp_path / "study", {"n_updates": 1},
+                         {"beds": beds}, say=lambda m: None)
+    out = study.out
+    for s, tot in sweep_totals.items():
+        p = out / "sweep" / f"s_{s:g}.json"
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps({"s": s, "total": tot, "registration": "sha"}))
+    for (s0, seed), fin in finals.items():
+        fin = list(fin)
+        if fail and (s0, seed) == fail:
+            fin[:3] = [float("nan")] * 3
+        ini = [sweep_totals[s0][b] for b in EVAL]
+        row = lambda per_bed, stiff: {"per_bed": per_bed, "payload": 1.0,  # noqa: E731
+                                      "mean_stiffness": stiff, "components": {"force": 0.1}}
+        rd = study.run_dir(s0, seed)
+        rd.mkdir(parents=True)
+        (rd / "summary.json").write_text(json.dumps({
+            "eval_beds": EVAL, "initial": row(ini, s0), "final": row(fin, s0 + 1 + seed)}))
+    return study
+
+
+def _planted():
+    # constants: 300 is best on the selection bed (1) and on the evaluation beds
+    sweep = {100: [5.0] * 6, 200: [3.0] * 6, 300: [2.0, 2.0, 2.0, 2.1, 1.9, 2.0]}
+    finals = {}
+    for seed in SEEDS:
+        for s0 in (100, 300):
+            finals[s0, seed] = [1.5 - 0.01 * seed + 0.02 * b for b in range(len(EVAL))]
+    return sweep, finals
+
+
+def test_planted_improvement_is_yes_and_the_binding_constant_is_the_closest(tmp_path):
+    s = study_report(_study(tmp_path, *_planted()))
+    assert s["best_constant"]["s"] == 300.0 and s["best_constant"]["chosen_on"] == \
+        "selection beds"
+    t = s["tests"]
+    for k in ("final_lt_initial_100", "final_lt_initial_300", "learned_lt_best_constant_100",
+              "learned_lt_best_constant_300"):
+        assert t[k]["p"] == pytest.approx(1 / 256)           # all 8 seeds better
+        assert t[k]["p_holm"] == pytest.approx(4 / 256)
+        assert t[k]["verdict"] == "yes" and t[k]["ci_excludes_zero"]
+    iut = t["learned_lt_every_constant_100"]
+    assert iut["p"] == pytest.approx(1 / 256) and iut["verdict"] == "yes"
+    # every component p ties at 1/256: binding is the smallest margin, the constant 300
+    assert iut["binding_constant"] == 300.0
+    assert iut["verdict_gated"] == "yes"
+    d = s["descriptive"]["stiffness_rises_100"]
+    assert d["holds_on_mean"] and d["p_unadjusted"] == pytest.approx(1 / 256)
+    assert s["complete"] is True
+
+
+def test_a_seed_with_too_many_failed_beds_makes_its_claim_undecided_only(tmp_path):
+    sweep, finals = _planted()
+    s = study_report(_study(tmp_path, sweep, finals, fail=(100, 3)))
+    t = s["tests"]
+    assert t["final_lt_initial_100"]["verdict"] == "undecided"
+    assert t["final_lt_initial_100"]["n_failed_beds"][3] == 3
+    assert t["learned_lt_best_constant_100"]["verdict"] == "undecided"   # same runs
+    # the s0 = 300 claims are still Holm-adjusted over the family of 4, the two failed
+    # ones entering at p = 1: sorted (q, q, 1, 1) -> 4q, max(4q, 3q) = 4q
+    for k in ("final_lt_initial_300", "learned_lt_best_constant_300"):
+        assert t[k]["p_holm"] == pytest.approx(4 / 256)
+        assert t[k]["verdict"] == "yes"
+
+
+def test_interim_reports_say_pending(tmp_path):
+    sweep, finals = _planted()
+    finals = {k: v for k, v in finals.items() if k[1] < 5}             # 5 of 8 seeds
+    s = study_report(_study(tmp_path, sweep, finals))
+    assert {v["verdict"] for v in s["tests"].values()} == {"pending"}
+    assert s["tests"]["final_lt_initial_100"]["provisional"] in ("no", "undecided")
+    assert s["complete"] is False
+
+
+def test_attribution_labels():
+    # only the stiffness matters: learning it alone gives the whole change
+    tot = {"initial": [3.0, 3.0], "final": [2.0, 2.0], "trajectory_reset": [2.0, 2.0],
+           "stiffness_reset": [3.0, 3.0]}
+    a = attribution_change(tot)
+    assert a["only_stiffness"] == -1.0 and a["only_trajectory"] == 0.0
+    assert a["shapley_stiffness"] == -1.0 and a["shapley_trajectory"] == 0.0
+    assert a["interaction"] == 0.0 and a["share_stiffness"] == 1.0
+    # both needed together: all of it is interaction, split equally by Shapley
+    tot = {"initial": [3.0], "final": [1.0], "trajectory_reset": [3.0],
+           "stiffness_reset": [3.0]}
+    a = attribution_change(tot)
+    assert a["interaction"] == -2.0
+    assert a["shapley_stiffness"] == a["shapley_trajectory"] == -1.0
+    assert np.isclose(a["shapley_stiffness"] + a["shapley_trajectory"], a["total"])
+
+
+def test_changed_inputs_are_refused(tmp_path):
+    sweep, finals = _planted()
+    study = _study(tmp_path, sweep, finals)
+    from dsrl_drake.core.config import ConfigError
+
+    (tmp_path / "bed_0.npz").write_bytes(b"changed")
+    with pytest.raises(ConfigError, match="inputs changed"):
+        DiggingStudy(_registration(), "sha", study.out, {"n_updates": 1},
+                     {"beds": [str(tmp_path / f"bed_{i}.npz") for i in range(6)]})
+    with pytest.raises(ConfigError, match="use a new --out"):
+        DiggingStudy(_registration(), "other", study.out, {"n_updates": 1},
+                     {"beds": [str(tmp_path / f"bed_{i}.npz") for i in range(6)]})
