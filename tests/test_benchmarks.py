@@ -1,9 +1,8 @@
 """The benchmark harness: a --quick run of the cheap parts, the record layout, the README table.
 
 The harness runs as the user runs it (``python -m benchmarks.run``, from the
-repository) on tiny sizes; digging is left out (minutes). (The check that the README's
-Benchmarks block is the renderer's output of a committed ``results/benchmarks.json``
-comes with the first full ``make bench`` run.)
+repository) on tiny sizes; digging is left out (minutes). The README's Benchmarks block
+must be the renderer's output of the committed ``results/benchmarks.json``.
 """
 
 from __future__ import annotations
@@ -138,3 +137,17 @@ def test_validate_names_what_is_wrong(quick):
     assert r["ratio"] == 2.0
     assert record("x.z", "x", None, "s", reference={"name": "r", "value": 4.0, "unit": "s",
                                                     "source": "quoted"})["ratio"] is None
+
+
+def test_readme_shows_the_committed_benchmarks():
+    """README's Benchmarks block is the renderer's output of the committed full run."""
+    from benchmarks.report import readme_block
+
+    data = json.loads((ROOT / "results" / "benchmarks.json").read_text())
+    validate(data)
+    assert not [r["key"] for r in data["records"] if r["quick"]]       # full sizes only
+    parts = {r["part"] for r in data["records"]}
+    assert {"fig3", "authors", "gmr", "rollouts", "digging"} <= parts
+    block = readme_block((ROOT / "README.md").read_text())
+    assert block is not None, "README has no <!-- bench:start --> ... <!-- bench:end --> block"
+    assert block == render(data), "README benchmark block: paste python -m benchmarks.report"
