@@ -349,54 +349,52 @@ class DiggingStudy:
             if (rd / "summary.json").is_file():
                 self._check_run(rd)
                 continue
-            per_update = self._estimate("learning_update", 300.0)
-            finalize = self._estimate("learning_finalize", 600.0)
-            done = _updates_done(rd)
-            left = n_up - done
-            room = self.budget.left() - finalize
-            fit = left if room == float("inf") else int(room // per_update) if left else 0
-            if left and fit < 1:
-                raise _OutOfBudget("learning")
-            if not left and not self.budget.allows(finalize):
-                raise _OutOfBudget("learning")
-            stop = None if fit >= left else fit
-            bar = tqdm(total=n_up, initial=done, desc=f"learn s0={s0:g} seed {seed}",
-                       unit="upd", leave=False)
-            marks = {"t": time.perf_counter(), "updates": 0}
+            while not (rd / "summary.json").is_file():  # sittings of a run, in budget
+                per_update = self._estimate("learning_update", 300.0)
+                finalize = self._estimate("learning_finalize", 600.0)
+                done = _updates_done(rd)
+                left = n_up - done
+                room = self.budget.left() - finalize
+                fit = left if room == float("inf") else int(room // per_update) if left else 0
+                if left and fit < 1:
+                    raise _OutOfBudget("learning")
+                if not left and not self.budget.allows(finalize):
+                    raise _OutOfBudget("learning")
+                stop = None if fit >= left else fit
+                bar = tqdm(total=n_up, initial=done, desc=f"learn s0={s0:g} seed {seed}",
+                           unit="upd", leave=False)
+                marks = {"t": time.perf_counter(), "updates": 0}
 
-            def progress(d, total, rec, bar=bar, marks=marks):
-                if "update" in rec:
-                    now = time.perf_counter()
-                    self._stage_time("learning_update", now - marks["t"], 1)
-                    marks["t"] = now
-                    bar.n = d
-                    bar.set_postfix(cost=f"{rec.get('total/noiseless', float('nan')):.3f}")
-                    bar.refresh()
-                elif "final_total" in rec:
-                    self._stage_time("learning_finalize", time.perf_counter() - marks["t"], 1)
+                def progress(d, total, rec, bar=bar, marks=marks):
+                    if "update" in rec:
+                        now = time.perf_counter()
+                        self._stage_time("learning_update", now - marks["t"], 1)
+                        marks["t"] = now
+                        bar.n = d
+                        bar.set_postfix(cost=f"{rec.get('total/noiseless', float('nan')):.3f}")
+                        bar.refresh()
+                    elif "final_total" in rec:
+                        self._stage_time("learning_finalize", time.perf_counter() - marks["t"], 1)
 
-            rbar = tqdm(total=0, desc="  rollouts", unit="rollout", leave=False, position=1)
+                rbar = tqdm(total=0, desc="  rollouts", unit="rollout", leave=False, position=1)
 
-            def rollouts(d, total, rbar=rbar):
-                if d <= rbar.n or rbar.total != total:
-                    rbar.reset(total=total)
-                rbar.n = d
-                rbar.refresh()
+                def rollouts(d, total, rbar=rbar):
+                    if d <= rbar.n or rbar.total != total:
+                        rbar.reset(total=total)
+                    rbar.n = d
+                    rbar.refresh()
 
-            if (rd / "checkpoint.npz").is_file() or (rd / "config.yaml").is_file():
-                run_learning(resume=rd, progress=progress, rollout_progress=rollouts,
-                             stop_after=stop)
-            else:
-                run_learning(self.run_config_for(s0, seed, learn=True), out=rd,
-                             progress=progress, rollout_progress=rollouts, stop_after=stop)
-            rbar.close()
-            bar.close()
-            if (rd / "summary.json").is_file():
-                s = json.loads((rd / "summary.json").read_text())
-                self.say(f"learning: s0 = {s0:g}, seed {seed}: total {s['initial']['total']:.3f}"
-                         f" -> {s['final']['total']:.3f} on the evaluation beds")
-            else:
-                raise _OutOfBudget("learning")
+                if (rd / "checkpoint.npz").is_file() or (rd / "config.yaml").is_file():
+                    run_learning(resume=rd, progress=progress, rollout_progress=rollouts,
+                                 stop_after=stop)
+                else:
+                    run_learning(self.run_config_for(s0, seed, learn=True), out=rd,
+                                 progress=progress, rollout_progress=rollouts, stop_after=stop)
+                rbar.close()
+                bar.close()
+            s = json.loads((rd / "summary.json").read_text())
+            self.say(f"learning: s0 = {s0:g}, seed {seed}: total {s['initial']['total']:.3f} "
+                     f"-> {s['final']['total']:.3f} on the evaluation beds")
 
     def _check_run(self, rd: Path) -> None:
         s = json.loads((rd / "summary.json").read_text())
