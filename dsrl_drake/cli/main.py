@@ -145,9 +145,9 @@ def _rollout_bar(desc: str = "rollouts"):
                        dynamic_ncols=True)
         elif done <= last or bar.total != total:
             bar.reset(total=total)
-        bar.n = done
-        last = done
+        bar.update(done - bar.n)  # through update(), so the rate and ETA are right
         bar.refresh()
+        last = done
 
     return progress
 

@@ -381,8 +381,7 @@ class DiggingStudy:
                 def rollouts(d, total, rbar=rbar):
                     if d <= rbar.n or rbar.total != total:
                         rbar.reset(total=total)
-                    rbar.n = d
-                    rbar.refresh()
+                    rbar.update(d - rbar.n)
 
                 if (rd / "checkpoint.npz").is_file() or (rd / "config.yaml").is_file():
                     run_learning(resume=rd, progress=progress, rollout_progress=rollouts,
