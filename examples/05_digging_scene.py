@@ -40,15 +40,20 @@ import json
 import os
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 from pydrake.geometry import Rgba, Sphere
 from pydrake.math import RigidTransform
 
+from dsrl_drake.evaluation import blade_depth, phase_means
 from dsrl_drake.learning import payload_weight
+from dsrl_drake.policies import GmrPolicy
+from dsrl_drake.resources import resource_path
 from dsrl_drake.scenarios.digging import (
     DEFAULT_CONFIG_PATH,
     SMOKE_CONFIG_PATH,
     DiggingBackend,
+    bed_surface_profile,
     initial_policy,
     load_beds,
     load_digging_config,
@@ -62,6 +67,9 @@ from dsrl_drake.viz import (
     start_meshcat,
     static_html_summary,
 )
+
+matplotlib.use("Agg")  # figures are written as PNG files
+import matplotlib.pyplot as plt  # noqa: E402
 
 QUICK = os.environ.get("DSRL_TUTORIAL_QUICK", "") not in ("", "0")
 OUT = Path(os.environ.get("DSRL_TUTORIAL_OUT", "runs/tutorials")) / "05_digging_scene"
@@ -194,8 +202,75 @@ summary = {"scene": cfg.name, "bed": bed.name, "payload_N": payload,
 (OUT / "digging_episode.json").write_text(json.dumps(summary, indent=2))
 print("wrote", OUT / "digging_episode.json")
 
+# %% [markdown]
+# ## A learned policy: what PI² changed
+#
+# The pre-registered study of Rey Sec. 6 (`experiments/fig16_17_digging.py`, README
+# "Digging") refines the trajectory *and* the stiffness of this policy with PI^BB
+# (ten updates of eight rollouts from s0 = 150 N/m). One learned policy ships with
+# the package, `data/digging/learned_s0_150_seed0.npz`: the final policy of the run
+# directory `results/fig16_17_digging/runs/s0_150_seed0` of a checkout (the same
+# file; from a checkout, `RunDir.open(that).policy("final")` loads it and `dsrl
+# replay` replays it in Meshcat).
+#
+# The stiffness is an output of the GMR, so it is a *field* over the task plane,
+# Rey Eq. (36): `policy.predict(x)["stiffness"]` at `x = [x1, x2] - goal`. Below, the
+# learned field next to the demonstrated one, with the bed's surface
+# (`bed_surface_profile`: each bin's highest pebble top) and the tip paths of one
+# episode of each policy on the same bed. Where the blade is below the surface it
+# pushes gravel; `dsrl_drake.evaluation.digging` measures the stiffness there
+# (the study's `profile` stage does it over every seed and bed).
+
+# %%
+learned = GmrPolicy.load(resource_path("data", "digging", "learned_s0_150_seed0.npz"))
+demonstrated = initial_policy(cfg, 150.0)
+learned_backend = DiggingBackend(learned, cfg, [bed])
+learned_batch = learned_backend.run(learned.theta[None])
+assert not learned_batch.failed[0], learned_backend.last_reasons
+demo_batch = batch if s0 == 150.0 else \
+    DiggingBackend(demonstrated, cfg, [bed]).run(demonstrated.theta[None])
+
+goal = np.asarray(cfg.episode.goal, float)
+x1, x2 = np.meshgrid(np.linspace(0.40, 0.90, 101), np.linspace(0.0, 0.30, 61))
+grid = np.stack([x1, x2], axis=-1) - goal[:2]
+fields = {name: p.predict(grid)["stiffness"][..., 0]
+          for name, p in (("demonstrated policy (s0 = 150 N/m)", demonstrated),
+                          ("learned policy (PI^BB, 10 updates)", learned))}
+surface = bed_surface_profile(bed, cfg)
+fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True, constrained_layout=True)
+vmax = max(float(np.max(f)) for f in fields.values())
+profiles = {}
+for ax, (name, field), b in zip(axes, fields.items(), (demo_batch, learned_batch)):
+    im = ax.pcolormesh(x1, x2, field, vmin=0, vmax=vmax, cmap="viridis", shading="auto")
+    ax.stairs(surface["heights"], surface["edges"], color="w", lw=1.5,
+              label="bed surface (start)")
+    tip = b.x[0, 0, :, :2] + goal[:2]
+    ax.plot(tip[:, 0], tip[:, 1], color="C3", lw=1.5, label="shovel tip")
+    ax.plot(*goal[:2], "o", color="C2", label="goal")
+    ax.set(title=f"stiffness field: {name}", xlabel="x1 (m)", aspect="equal")
+    depth = blade_depth(tip[:-1], surface["edges"], surface["heights"])
+    profiles[name] = phase_means(b.stiffness[0, 0, :, 0][None], depth[None])
+axes[0].set_ylabel("x2 (m)")
+axes[0].legend(fontsize=7, loc="upper left")
+fig.colorbar(im, ax=axes, label="stiffness output s(x) (N/m)")
+fig.savefig(OUT / "stiffness_field.png", dpi=110)
+plt.close(fig)
+print("wrote", OUT / "stiffness_field.png")
+for name, ph in profiles.items():
+    print(f"{name}: stiffness before the gravel {ph['approach'][0]:.0f} N/m, in it "
+          f"{ph['in_gravel'][0]:.0f} N/m ({100 * ph['fraction_in'][0]:.0f} % of the episode)")
+learned_payload = float(payload_weight(learned_batch.extras["wrench"],
+                                       learned_batch.extras["empty_weight"],
+                                       cfg.payload_window_steps)[0, 0])
+learned_total = float(sum(v[0] for v in learned_backend.task.cost(learned_batch)
+                          .totals().values()))
+print(f"learned policy on this bed: payload {learned_payload:.3f} N, total cost "
+      f"{learned_total:.3f}")
+
 # The key numbers (the test suite checks them):
 print(f"payload_N = {payload:.6g}")
 print(f"target_payload_N = {cfg.target_payload:.6g}")
 print(f"total_cost = {total:.6g}")
 print(f"n_frames = {page['n_frames']}")
+print(f"learned_total_cost = {learned_total:.6g}")
+print(f"learned_mean_stiffness = {float(learned_batch.stiffness[0, 0].mean()):.6g}")

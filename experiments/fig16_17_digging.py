@@ -31,6 +31,7 @@ from _cli import CONFIGS
 
 from dsrl_drake.core.config import ConfigError, load_yaml
 from dsrl_drake.runs.digging_study import STAGES, Budget, DiggingStudy, load_preregistration
+from dsrl_drake.runs.rundir import RunLockedError
 
 EXPERIMENTS = Path(__file__).resolve().parent
 REGISTRATION = EXPERIMENTS / "preregistration" / "fig16_17_digging.yaml"
@@ -104,7 +105,7 @@ def main(argv: list[str] | None = None) -> dict | None:
                                            else 60.0 * args.budget_minutes),
                              overrides=overrides)
         summary = study.run(stages)
-    except (ConfigError, ValueError, FileNotFoundError) as e:
+    except (ConfigError, ValueError, FileNotFoundError, RunLockedError) as e:
         print(f"fig16_17_digging: {e}", file=sys.stderr)
         raise SystemExit(2) from None
     if summary is not None:

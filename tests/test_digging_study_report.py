@@ -146,3 +146,54 @@ def test_changed_inputs_are_refused(tmp_path):
     with pytest.raises(ConfigError, match="use a new --out"):
         DiggingStudy(_registration(), "other", study.out, {"n_updates": 1},
                      {"beds": [str(tmp_path / f"bed_{i}.npz") for i in range(6)]})
+
+
+def test_stiffness_profile_of_a_planted_scoop():
+    """A tip that goes down through a flat surface and back up; the learned stiffness
+    300 N/m below the surface, 50 N/m above it; initial 100 N/m throughout."""
+    from dsrl_drake.runs.digging_study import profile_summary, stiffness_profile
+
+    n, dt = 100, 0.01
+    goal = np.array([0.5, 0.2, 0.0])
+    s = np.linspace(0, 1, n + 1)
+    x2 = 0.2 - 0.2 * np.sin(np.pi * s)            # world height: 0.2 -> 0.0 -> 0.2
+    x1 = 0.2 + 0.6 * s
+    x = np.stack([x1, x2, np.zeros(n + 1)], axis=-1) - goal
+    x = np.broadcast_to(x, (2, 2, n + 1, 3)).copy()
+    surf = {"edges": np.array([0.0, 0.5, 1.0]), "heights": np.array([0.1, 0.1]),
+            "floor_z": 0.0}
+    inside = (x2[:n] < 0.1)
+    K = np.empty((2, 2, n))
+    K[0] = 100.0
+    K[1] = np.where(inside, 300.0, 50.0)
+    prof = stiffness_profile(x, K, {7: surf, 9: surf}, [7, 9], goal=goal, dt=dt, s0=100,
+                             seed=3)
+    assert prof["beds"] == [7, 9] and prof["seed"] == 3
+    fin = prof["final"]
+    assert fin["phases"]["in_gravel"] == [300.0, 300.0]
+    assert fin["phases"]["approach"] == [50.0, 50.0]
+    assert fin["phases"]["after"] == [50.0, 50.0]
+    first = int(np.argmax(inside))
+    assert fin["entry_s"] == [first * dt] * 2
+    assert prof["initial"]["fraction_in"][0] == pytest.approx(inside.mean())
+    # depth: surface 0.1 minus the tip height; deepest 0.1 m at mid-scoop
+    assert max(prof["initial"]["max_depth"]) == pytest.approx(0.1, abs=1e-3)
+    assert len(prof["t"]) == 10 and prof["t"][0] == pytest.approx(0.045)
+    summ = profile_summary([prof, prof], n_boot=200, level=0.95, seed=0)
+    assert summ["phases"]["in_gravel"]["per_seed_change"] == [200.0, 200.0]
+    assert summ["phases"]["approach"]["per_seed_change"] == [-50.0, -50.0]
+    assert summ["in_minus_approach_change"]["mean"] == 250.0
+    with pytest.raises(ValueError, match="disagree"):
+        stiffness_profile(x, K[:, :1], {7: surf}, [7], goal=goal, dt=dt, s0=100, seed=0)
+
+
+def test_one_study_process_per_directory(tmp_path):
+    from dsrl_drake.runs.rundir import RunDir, RunLockedError
+
+    sweep, finals = _planted()
+    study = _study(tmp_path, sweep, finals)
+    with RunDir(study.out).lock(), pytest.raises(RunLockedError, match="in use"):
+        study.run(("report",))
+    assert not (study.out / "summary.json").exists()
+    assert study.run(("report",))["sweep"]          # unlocked again: it runs
+    assert not (study.out / "lock.json").exists()

@@ -4,6 +4,7 @@ The smoke scene has 10 pebbles and 1 s episodes; its beds are settled here (< 1 
 """
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -181,6 +182,15 @@ def test_fig16_17_study_smoke_budget_and_resume(tmp_path):
     assert ch["total"] == pytest.approx(tot["final"][0] - tot["initial"][0], abs=1e-12)
     assert ch["shapley_stiffness"] + ch["shapley_trajectory"] == pytest.approx(ch["total"],
                                                                             abs=1e-12)
+    # item 4: the stiffness profile, from the run's evaluation (no new simulation)
+    assert (out / "fig16_stiffness_profile.png").is_file()
+    prof = json.loads((out / "profile" / "s0_150_seed0.json").read_text())
+    assert prof["beds"] == run["eval_beds"]
+    # the binned curve (equal bins) averages to the run's own mean stiffness
+    for w in ("initial", "final"):
+        assert np.mean(prof[w]["curves"]["stiffness"]) == pytest.approx(
+            run[w]["mean_stiffness"], rel=1e-9)
+    assert s1["stiffness_profile"]["150"]["n_seeds"] == 2
     hist = json.loads((out / "runs" / "s0_150_seed0" / "history.json").read_text())
     assert {"payload", "mean_stiffness", "situations"} <= set(hist[0])
     assert hist[0]["situations"][0] in (0, 1)          # a training bed
@@ -273,3 +283,29 @@ def test_learn_on_some_beds_evaluate_on_others(bed_paths):
         c["scenario"].update({"bed_mode": "update", **bad})
         with pytest.raises(ConfigError, match=match):
             load_config(c)
+
+
+def test_shipped_learned_policy_is_the_committed_run():
+    """``data/digging/learned_s0_150_seed0.npz`` (package data, tutorial 5) is the final
+    policy of the committed study run, and its provenance numbers are that run's."""
+    import hashlib
+
+    from dsrl_drake.policies import GmrPolicy
+    from dsrl_drake.resources import resource_path
+
+    shipped = resource_path("data", "digging", "learned_s0_150_seed0.npz")
+    meta = json.loads(shipped.with_suffix(".json").read_text())
+    assert meta["sha256"] == hashlib.sha256(shipped.read_bytes()).hexdigest()
+    repo = Path(__file__).resolve().parent.parent
+    run = repo / "results" / "fig16_17_digging" / "runs" / "s0_150_seed0"
+    assert (run / "policy_final.npz").read_bytes() == shipped.read_bytes()
+    summary = json.loads((run / "summary.json").read_text())
+    assert meta["total_cost"] == {"initial": summary["initial"]["total"],
+                                  "final": summary["final"]["total"]}
+    assert meta["evaluation_beds"] == summary["eval_beds"]
+    learned = GmrPolicy.load(shipped)
+    initial = GmrPolicy.load(run / "policy_initial.npz")
+    assert learned.n_params == initial.n_params and np.any(learned.theta != 0)
+    x = np.array([[-0.2, -0.1], [0.0, 0.0]])
+    np.testing.assert_allclose(initial.predict(x)["stiffness"], 150.0, rtol=1e-12)
+    assert not np.allclose(learned.predict(x)["stiffness"], 150.0)

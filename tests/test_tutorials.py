@@ -102,6 +102,13 @@ def check_05(n: dict, out: Path) -> None:
     summary = json.loads((out / "digging_episode.json").read_text())
     assert summary["payload_N"] == pytest.approx(n["payload_N"], rel=1e-5)
     assert summary["total"] == pytest.approx(n["total_cost"], rel=1e-5)
+    # the shipped learned policy: its own episode on the same bed
+    _files(out, "stiffness_field.png")
+    assert math.isfinite(n["learned_total_cost"]) and n["learned_total_cost"] > 0
+    assert n["learned_total_cost"] != pytest.approx(n["total_cost"], rel=1e-3)
+    # its stiffness output, not the smoke policy's s0 = 250 N/m, nor the demonstrated 150
+    assert 100.0 < n["learned_mean_stiffness"] < 400.0
+    assert n["learned_mean_stiffness"] != pytest.approx(150.0, abs=1.0)
 
 
 CHECKS = {

@@ -6,7 +6,9 @@
   the :class:`~dsrl_drake.evaluation.lasa.Method` interface and its GMR / SEDS / DMP
   implementations, resumable per-shape runs over a process pool, the summary table);
 - :mod:`~dsrl_drake.evaluation.stats`: claims as statistics (exact sign-flip tests, Holm,
-  intersection-union tests, one- and two-level bootstrap CIs, verdicts).
+  intersection-union tests, one- and two-level bootstrap CIs, verdicts);
+- :mod:`~dsrl_drake.evaluation.digging`: where the blade meets the gravel (bed surface,
+  tip depth, the stiffness per phase of a scoop).
 
 The top of the numpy layers: it may import core, demos, policies, learning, plants and
 rollouts. The names below are imported on first use (PEP 562).
@@ -31,6 +33,8 @@ _EXPORTS: dict[str, str] = {
                      "summary_markdown"), "lasa"),
     **dict.fromkeys(("bootstrap_ci", "crossed_bootstrap_ci", "holm", "intersection_union",
                      "sign_flip_test", "smallest_sign_flip_p", "verdict"), "stats"),
+    **dict.fromkeys(("PHASES", "blade_depth", "phase_means", "surface_profile", "time_bins"),
+                    "digging"),
 }
 
 __all__ = sorted(_EXPORTS)

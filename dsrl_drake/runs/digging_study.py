@@ -17,13 +17,20 @@ stages, each unit written atomically and skipped when found:
    seed-major, so a partial study holds both s0 for the first seeds);
 4. ``attribution`` -- each final theta with its stiffness block, then its trajectory
    block, reset to the initial value, on the attribution beds;
-5. ``report`` -- ``summary.json`` (claims, tests, CIs, verdicts; "pending" until every
+5. ``profile`` -- item 4's "why the stiffness goes where it goes": from each run's
+   evaluation (initial and final policy on every evaluation bed), the applied
+   stiffness along the scoop against where the shovel tip is below the bed's initial
+   surface (:mod:`dsrl_drake.evaluation.digging`); no simulation (exploratory: not a
+   registered test);
+6. ``report`` -- ``summary.json`` (claims, tests, CIs, verdicts; "pending" until every
    registered unit exists) and the figures.
 
 Every stage result records the sha256 of the registration; a result computed under
 another registration is an error, not a silent mix. ``stages.json`` accumulates each
-stage's wall time over sittings. A budget (``budget_s``) is checked before each unit
-starts, from the measured cost of the units before it, so a sitting ends cleanly.
+stage's wall time over sittings. One process owns the study directory at a time
+(``lock.json``, :meth:`~dsrl_drake.runs.rundir.RunDir.lock`). A budget (``budget_s``)
+is checked before each unit starts, from the measured cost of the units before it, so
+a sitting ends cleanly.
 """
 
 from __future__ import annotations
@@ -58,7 +65,7 @@ from dsrl_drake.runs.problem import build_problem
 
 __all__ = ["STAGES", "Budget", "DiggingStudy", "load_preregistration"]
 
-STAGES = ("variance", "sweep", "learning", "attribution", "report")
+STAGES = ("variance", "sweep", "learning", "attribution", "profile", "report")
 COMPONENTS = ("gravel", "goal", "force", "stiffness", "acceleration", "control")
 _BED_SETS = ("training", "selection", "evaluation")
 
@@ -254,14 +261,19 @@ class DiggingStudy:
         bad = set(stages) - set(STAGES)
         if bad:
             raise ValueError(f"unknown stages {sorted(bad)}; known: {STAGES}")
-        try:
-            for st in STAGES[:-1]:
-                if st in stages:
-                    getattr(self, f"stage_{st}")()
-        except _OutOfBudget as e:
-            self.say(f"budget: stopping before the next '{e}' unit "
-                     f"({max(self.budget.left(), 0) / 60:.1f} min left)")
-        return self.report() if "report" in stages else None
+        from dsrl_drake.runs.rundir import RunDir
+
+        # one study process per directory (the stage files are read-modify-written);
+        # a second one gets RunLockedError naming the owner
+        with RunDir(self.out).lock():
+            try:
+                for st in STAGES[:-1]:
+                    if st in stages:
+                        getattr(self, f"stage_{st}")()
+            except _OutOfBudget as e:
+                self.say(f"budget: stopping before the next '{e}' unit "
+                         f"({max(self.budget.left(), 0) / 60:.1f} min left)")
+            return self.report() if "report" in stages else None
 
     def stage_variance(self) -> dict | None:
         """Item 1: the factorial (rollout x training bed) cost matrix of update 0."""
@@ -450,6 +462,42 @@ class DiggingStudy:
                 "n_params": {"stiffness": int(stiff.sum()), "trajectory": int((~stiff).sum())},
                 "change": attribution_change(out)}
 
+    def stage_profile(self) -> None:
+        """Item 4: the stiffness along the scoop against the blade's depth in the gravel."""
+        from dsrl_drake.runs.rundir import RunDir
+
+        for s0, seed in self.learning_jobs():
+            rd = self.run_dir(s0, seed)
+            path = self.out / "profile" / f"s0_{s0:g}_seed{seed}.json"
+            if not (rd / "summary.json").is_file() or path.is_file():
+                continue
+            if not RunDir(rd).file(RunDir.EVALUATION).is_file():  # not committed (large)
+                self.say(f"profile: {rd.name} has no evaluation.npz here (it is not "
+                         f"committed); skipped")
+                continue
+            self._unit("profile", path, self._estimate("profile", 5.0),
+                       lambda rd=rd, s0=s0, seed=seed: self._profile(rd, s0, seed))
+
+    def _surfaces(self, beds: list[int]) -> dict[int, dict]:
+        from dsrl_drake.resources import resolve_path
+        from dsrl_drake.scenarios.digging import Bed, bed_surface_profile, load_digging_config
+
+        cfg = load_digging_config(copy.deepcopy(self.scene))
+        return {b: bed_surface_profile(Bed.load(resolve_path(self.scene["beds"][b])), cfg)
+                for b in beds}
+
+    def _profile(self, rd: Path, s0: float, seed: int) -> dict:
+        from dsrl_drake.runs.rundir import RunDir
+        from dsrl_drake.scenarios.digging import load_digging_config
+
+        cfg = load_digging_config(copy.deepcopy(self.scene))
+        summary = json.loads((rd / "summary.json").read_text())
+        ev = RunDir(rd).load_evaluation()
+        beds = [int(b) for b in summary["eval_beds"]]
+        return stiffness_profile(ev["x"], ev["stiffness"], self._surfaces(beds), beds,
+                                 goal=np.asarray(cfg.episode.goal, float), dt=cfg.dt,
+                                 s0=s0, seed=seed)
+
     # ---------------------------------------------------------------- report
     def report(self) -> dict:
         """Claims, tests, CIs and verdicts from what exists; figures."""
@@ -485,6 +533,109 @@ def attribution_change(total: dict) -> dict:
             "interaction": d - only_s - only_t, "shapley_stiffness": sh_s,
             "shapley_trajectory": sh_t,
             "share_stiffness": sh_s / d if d != 0 else float("nan")}
+
+
+PROFILE_BIN_S = 0.1  #: s: the time bins of the stored stiffness / depth curves
+
+
+def stiffness_profile(x: np.ndarray, stiffness: np.ndarray, surfaces: dict[int, dict],
+                      beds: list[int], *, goal: np.ndarray, dt: float, s0: float, seed: int,
+                      bin_s: float = PROFILE_BIN_S) -> dict:
+    """One run's stiffness along the scoop against the tip's depth in the gravel.
+
+    Parameters
+    ----------
+    x : array (2, B, n + 1, 3)
+        Measured ``[x1, x2, phi] - goal`` of the initial (0) and final (1) policy on
+        the B evaluation beds (the run's ``evaluation.npz``).
+    stiffness : array (2, B, n)
+        Applied stiffness (N/m) at steps 0..n-1.
+    surfaces : dict bed -> ``bed_surface_profile`` mapping
+    beds : list of int
+        The bed of each column.
+    goal : array (3,)
+    dt : float
+
+    Returns
+    -------
+    dict
+        Per policy (``"initial"``, ``"final"``): per-bed phase means of the stiffness
+        (:func:`~dsrl_drake.evaluation.digging.phase_means`), entry / exit times (s), the
+        share of the episode in the gravel, and curves over time bins (mean over beds:
+        stiffness, depth, share of beds in the gravel); ``"t"`` the bin centres.
+    """
+    from dsrl_drake.evaluation.digging import PHASES, blade_depth, phase_means, time_bins
+
+    x = np.asarray(x, float)
+    K = np.asarray(stiffness, float)
+    n = K.shape[-1]
+    if x.shape[:2] != K.shape[:2] or x.shape[2] != n + 1 or len(beds) != K.shape[1]:
+        raise ValueError(f"x {x.shape}, stiffness {K.shape} and {len(beds)} beds disagree")
+    tip = x[:, :, :n, :2] + np.asarray(goal, float)[:2]
+    depth = np.stack([np.stack([blade_depth(tip[w, j], surfaces[b]["edges"],
+                                            surfaces[b]["heights"] - surfaces[b]["floor_z"],
+                                            floor_z=surfaces[b]["floor_z"])
+                                for j, b in enumerate(beds)]) for w in range(2)])
+    res: dict[str, Any] = {"s0": s0, "seed": seed, "beds": beds, "dt": dt, "bin_s": bin_s,
+                           "depth_threshold": 0.0}
+    for w, name in enumerate(("initial", "final")):
+        ph = phase_means(K[w], depth[w])
+        t, k_bins = time_bins(np.nanmean(K[w], axis=0), dt, bin_s)
+        _, d_bins = time_bins(np.nanmean(depth[w], axis=0), dt, bin_s)
+        _, in_bins = time_bins(np.nanmean(depth[w] > 0, axis=0), dt, bin_s)
+        res["t"] = t.tolist()
+        res[name] = {"phases": {p: ph[p].tolist() for p in PHASES},
+                     "entry_s": [float(i * dt) if i >= 0 else None for i in ph["entry"]],
+                     "exit_s": [float(i * dt) if i >= 0 else None for i in ph["exit"]],
+                     "fraction_in": ph["fraction_in"].tolist(),
+                     "max_depth": np.nanmax(depth[w], axis=1).tolist(),
+                     "curves": {"stiffness": k_bins.tolist(), "depth": d_bins.tolist(),
+                                "in_gravel": in_bins.tolist()}}
+    return res
+
+
+def profile_summary(profiles: list[dict], n_boot: int, level: float, seed: int) -> dict:
+    """Across the seeds of one s0: the stiffness per phase, initial and final, and the
+    per-seed change (mean over beds) with its bootstrap CI over seeds."""
+    from dsrl_drake.evaluation.digging import PHASES
+
+    out: dict[str, Any] = {"n_seeds": len(profiles), "seeds": [p["seed"] for p in profiles],
+                           "note": "exploratory (item 4): not a registered test",
+                           "phases": {}}
+    for ph in PHASES:
+        ini = np.array([_finite_mean(np.asarray(p["initial"]["phases"][ph], float))
+                        for p in profiles])
+        fin = np.array([_finite_mean(np.asarray(p["final"]["phases"][ph], float))
+                        for p in profiles])
+        ch = fin - ini
+        ok = np.isfinite(ch)
+        out["phases"][ph] = {"initial": _finite_mean(ini), "final": _finite_mean(fin),
+                             "per_seed_change": ch.tolist(),
+                             "change_ci": list(_ci1(ch[ok], n_boot, level, seed))}
+    for w in ("initial", "final"):
+        ent = [e for p in profiles for e in p[w]["entry_s"] if e is not None]
+        ext = [e for p in profiles for e in p[w]["exit_s"] if e is not None]
+        out[w] = {"entry_s": float(np.mean(ent)) if ent else None,
+                  "exit_s": float(np.mean(ext)) if ext else None,
+                  "fraction_in": _finite_mean([_finite_mean(p[w]["fraction_in"])
+                                               for p in profiles]),
+                  "max_depth": _finite_mean([_finite_mean(p[w]["max_depth"])
+                                             for p in profiles])}
+    inside = out["phases"]["in_gravel"]["per_seed_change"]
+    outside = out["phases"]["approach"]["per_seed_change"]
+    d = np.asarray(inside, float) - np.asarray(outside, float)
+    ok = np.isfinite(d)
+    out["in_minus_approach_change"] = {"per_seed": d.tolist(), "mean": float(np.mean(d[ok]))
+                                       if ok.any() else None,
+                                       "ci": list(_ci1(d[ok], n_boot, level, seed))}
+    return out
+
+
+def _finite_mean(v: Any) -> float:
+    """Mean of the finite entries (None / NaN skipped); NaN when there are none."""
+    v = np.asarray(v, dtype=float)
+    ok = np.isfinite(v)
+    return float(np.mean(v[ok])) if ok.any() else float("nan")
 
 
 def _updates_done(rd: Path) -> int:
@@ -793,6 +944,13 @@ def study_report(study: DiggingStudy) -> dict:
     for d in learning.values():
         for k in ("_fin", "_ini", "_per_seed"):
             d.pop(k)
+    profiles: dict[str, list[dict]] = {}
+    for s0, seed in study.learning_jobs():
+        p = out / "profile" / f"s0_{s0:g}_seed{seed}.json"
+        if p.is_file():
+            profiles.setdefault(f"{s0:g}", []).append(_stamped(p, study.sha))
+    summary["stiffness_profile"] = {k: profile_summary(v, n_boot, level, ci_seed)
+                                    for k, v in profiles.items()}
     summary.update(learning=learning, tests=tests, descriptive=desc,
                    smallest_p=smallest_sign_flip_p(n_reg),
                    note=f"exact one-sided sign-flip tests over {n_reg} seeds: p >= "

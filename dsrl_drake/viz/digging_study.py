@@ -10,7 +10,11 @@ and the learning runs' histories in its directory, and writes
 - ``fig16_learning.png``: per s0, three panels over the updates -- the cost components
   of the nominal rollout, its mean stiffness (N/m) and its payload (N) -- as the mean
   over seeds with a 95 % bootstrap band (the rollouts of an update run on that update's
-  common bed, so the curves move with the bed as well as with theta).
+  common bed, so the curves move with the bed as well as with theta);
+- ``fig16_stiffness_profile.png`` (item 4): per s0, the applied stiffness over the
+  episode, initial and learned, mean over the seeds' evaluation-bed means with a 95 %
+  band, the share of rollouts with the shovel tip below the bed's initial surface
+  shaded behind; below it the tip's depth in the gravel.
 """
 
 from __future__ import annotations
@@ -119,7 +123,69 @@ def draw_study_figures(summary: dict[str, Any], out: str | Path) -> list[Path]:
         fig.savefig(p, dpi=110)
         plt.close(fig)
         written.append(p)
+    profiles = _profiles(out, summary)
+    if profiles:
+        written.append(_draw_profiles(plt, profiles, out / "fig16_stiffness_profile.png"))
     return written
+
+
+def _profiles(out: Path, summary: dict) -> dict[str, list[dict]]:
+    res: dict[str, list[dict]] = {}
+    for s0, d in (summary.get("stiffness_profile") or {}).items():
+        for seed in d.get("seeds", []):
+            p = out / "profile" / f"s0_{s0}_seed{seed}.json"
+            if p.is_file():
+                res.setdefault(s0, []).append(json.loads(p.read_text()))
+    return res
+
+
+def _draw_profiles(plt: Any, profiles: dict[str, list[dict]], path: Path) -> Path:
+    cols = sorted(profiles, key=float)
+    fig, axes = plt.subplots(2, len(cols), figsize=(5.2 * len(cols), 6.0), squeeze=False,
+                             sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    for j, s0 in enumerate(cols):
+        ps = profiles[s0]
+        t = np.asarray(ps[0]["t"])
+        ax, axd = axes[0, j], axes[1, j]
+        inside = np.nanmean(np.array([p["final"]["curves"]["in_gravel"] for p in ps], float),
+                            axis=0)
+        inside0 = np.nanmean(np.array([p["initial"]["curves"]["in_gravel"] for p in ps],
+                                      float), axis=0)
+        top = 1.0
+        for w, style, colour in (("initial", "--", "0.35"), ("final", "-", "C3")):
+            k = np.array([p[w]["curves"]["stiffness"] for p in ps], float)
+            m, lo, hi = _band(k)
+            ax.plot(t, m, style, color=colour, lw=1.6,
+                    label=f"{'learned' if w == 'final' else 'initial'} policy")
+            ax.fill_between(t, lo, hi, color=colour, alpha=0.2)
+            top = max(top, float(np.nanmax(hi)))
+            d = np.array([p[w]["curves"]["depth"] for p in ps], float) * 100.0
+            dm, dlo, dhi = _band(d)
+            axd.plot(t, dm, style, color=colour, lw=1.4)
+            axd.fill_between(t, dlo, dhi, color=colour, alpha=0.2)
+        share = ax.twinx()
+        share.fill_between(t, 0, 100 * inside, step="mid", color="C9", alpha=0.3, lw=0,
+                           label="tip in the gravel, learned (% of rollouts)")
+        share.step(t, 100 * inside0, where="mid", color="C9", lw=0.9, ls=":",
+                   label="tip in the gravel, initial")
+        share.set(ylim=(0, 100 / 0.45), ylabel="rollouts with the tip in the gravel (%)")
+        share.set_yticks([0, 25, 50, 75, 100])
+        ax.set_zorder(share.get_zorder() + 1)
+        ax.patch.set_visible(False)
+        ax.set(ylim=(0, top * 1.1), ylabel="applied stiffness (N/m)",
+               title=f"s0 = {s0} N/m ({len(ps)} seed{'s' if len(ps) > 1 else ''}: "
+                     f"mean and 95 % CI)")
+        h1, l1 = ax.get_legend_handles_labels()
+        h2, l2 = share.get_legend_handles_labels()
+        ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left", frameon=False)
+        axd.axhline(0, color="k", lw=0.6)
+        axd.set(xlabel="time (s)", ylabel="tip depth below the\nbed surface (cm)")
+    fig.suptitle("Stiffness along the scoop and where the tip is in the gravel "
+                 "(evaluation beds)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _histories(out: Path, learning: dict) -> dict[str, list[list[dict]]]:

@@ -26,7 +26,13 @@ from dsrl_drake.scenarios.digging.backend import (
     build_digging_backend,
     digging_backend_spec,
 )
-from dsrl_drake.scenarios.digging.beds import Bed, bed_surface, load_beds, settle_bed
+from dsrl_drake.scenarios.digging.beds import (
+    Bed,
+    bed_surface,
+    bed_surface_profile,
+    load_beds,
+    settle_bed,
+)
 from dsrl_drake.scenarios.digging.config import (
     DEFAULT_CONFIG_PATH,
     SMOKE_CONFIG_PATH,
@@ -78,6 +84,7 @@ __all__ = [
     "add_scene",
     "as_digging_config",
     "bed_surface",
+    "bed_surface_profile",
     "build_digging_backend",
     "build_digging_diagram",
     "digging_backend_spec",

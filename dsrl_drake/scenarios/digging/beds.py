@@ -14,6 +14,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -22,12 +23,13 @@ from pydrake.systems.framework import Context, DiagramBuilder
 
 from dsrl_drake.core.checks import check_int
 from dsrl_drake.core.io import load_npz, write_npz
+from dsrl_drake.evaluation.digging import surface_profile
 from dsrl_drake.resources import resolve_path
 from dsrl_drake.scenarios.digging.config import DiggingConfig, as_digging_config
 from dsrl_drake.scenarios.digging.scene import Scene, add_scene, solve_tool_pose
 from dsrl_drake.scenarios.models import GRAVEL_BOX_INNER, GRAVEL_BOX_POSITION, make_control_plant
 
-__all__ = ["Bed", "bed_surface", "load_beds", "settle_bed"]
+__all__ = ["Bed", "bed_surface", "bed_surface_profile", "load_beds", "settle_bed"]
 
 
 @dataclass
@@ -89,6 +91,25 @@ class Bed:
                    settle_time=float(d["settle_time"]) if "settle_time" in d else 0.0,
                    surface=float(d["surface"]) if "surface" in d else 0.0, name=path.stem)
 
+    def centres(self, cfg: DiggingConfig | None = None) -> np.ndarray:
+        """Pebble centres (count, 3) in world (m), read from :attr:`q` (no plant built).
+
+        ``planar`` pebbles: each joint's ``[x, y, theta]`` lies in the vertical plane
+        ``y = planes[i % n_planes]`` of ``cfg.gravel`` (its x along world x, its y up);
+        ``free`` pebbles: 7 positions per body, the translation last.
+        """
+        q = np.asarray(self.q, dtype=float)
+        if self.joint == "planar":
+            if cfg is None:
+                raise ValueError("planar pebbles need the scene config (their planes' y)")
+            planes = np.asarray(as_digging_config(cfg).gravel.planes, dtype=float)
+            xyz = q.reshape(self.count, 3)
+            y = planes[np.arange(self.count) % planes.size]
+            return np.column_stack([xyz[:, 0], y, xyz[:, 1]])
+        if self.joint == "free":
+            return q.reshape(self.count, 7)[:, 4:].copy()
+        raise ValueError(f"bed {self.name!r}: unknown pebble joint {self.joint!r}")
+
     def digest(self) -> str:
         """Short hash of the state (to tell beds apart in logs)."""
         return hashlib.sha1(np.concatenate([self.q, self.v]).tobytes()).hexdigest()[:10]
@@ -118,17 +139,29 @@ def bed_surface(centres: np.ndarray, radii, bin_width: float | None = None) -> f
 
     The box length is cut into bins of ``bin_width`` (default 2 mean radii); the
     surface of a bin is its highest pebble top ``z + r``; the mean over the bins
-    (empty bins count 0) is returned.
+    (empty bins count 0) is returned (:func:`~dsrl_drake.evaluation.digging.
+    surface_profile` over the gravel box).
     """
-    centres = np.asarray(centres, dtype=float).reshape(-1, 3)
-    radii = np.broadcast_to(np.asarray(radii, dtype=float), centres.shape[:1])
-    x0 = GRAVEL_BOX_POSITION[0] - GRAVEL_BOX_INNER[0] / 2
-    width = 2 * float(np.mean(radii)) if bin_width is None else bin_width
-    n_bins = max(1, int(GRAVEL_BOX_INNER[0] // width))
-    tops = np.zeros(n_bins)
-    k = np.clip(((centres[:, 0] - x0) / width).astype(int), 0, n_bins - 1)
-    np.maximum.at(tops, k, centres[:, 2] + radii - GRAVEL_BOX_POSITION[2])
-    return float(tops.mean())
+    return float(np.mean(_box_profile(centres, radii, bin_width)[1]))
+
+
+def _box_profile(centres, radii, bin_width):
+    return surface_profile(centres, radii, x_min=GRAVEL_BOX_POSITION[0] - GRAVEL_BOX_INNER[0] / 2,
+                           length=GRAVEL_BOX_INNER[0], floor_z=GRAVEL_BOX_POSITION[2],
+                           bin_width=bin_width)
+
+
+def bed_surface_profile(bed: Bed, cfg: DiggingConfig | None = None,
+                        bin_width: float | None = None) -> dict[str, Any]:
+    """The surface of ``bed`` along the gravel box, in world heights (no plant built).
+
+    Returns ``{"edges": (n_bins + 1,) x (m), "heights": (n_bins,) world z of the surface
+    (m), "floor_z": box floor (m)}`` (:func:`~dsrl_drake.evaluation.digging.
+    surface_profile`; the pebble centres from :meth:`Bed.centres`).
+    """
+    edges, tops = _box_profile(bed.centres(cfg), bed.radii, bin_width)
+    floor = float(GRAVEL_BOX_POSITION[2])
+    return {"edges": edges, "heights": tops + floor, "floor_z": floor}
 
 
 def _spawn_positions(cfg: DiggingConfig, rng: np.random.Generator) -> np.ndarray:
