@@ -138,12 +138,12 @@ run = {}
 
 
 def build(mc):
-    run["backend"] = DiggingBackend(policy, cfg, [bed], meshcat=mc)
+    run["backend"] = DiggingBackend(run["policy"], cfg, [bed], meshcat=mc)
     return run["backend"]
 
 
 def simulate(backend):
-    run["batch"] = backend.run(policy.theta[None])
+    run["batch"] = backend.run(run["policy"].theta[None])
     return run["batch"]
 
 
@@ -164,6 +164,7 @@ def decorate(mc, batch, fps):
                       fps=fps, z=FRONT_Y, plane="xz")
 
 
+run["policy"] = policy
 html_path = record_html(build, simulate, OUT / "digging_episode.html", meshcat=meshcat,
                         decorate=decorate, view=set_perspective_view)
 batch, backend = run["batch"], run["backend"]
@@ -210,8 +211,9 @@ print("wrote", OUT / "digging_episode.json")
 # (ten updates of eight rollouts from s0 = 150 N/m). One learned policy ships with
 # the package, `data/digging/learned_s0_150_seed0.npz`: the final policy of the run
 # directory `results/fig16_17_digging/runs/s0_150_seed0` of a checkout (the same
-# file; from a checkout, `RunDir.open(that).policy("final")` loads it and `dsrl
-# replay` replays it in Meshcat).
+# file; from a checkout, `RunDir.open(that).policy("final")` loads it, `dsrl dig
+# --run that` runs it live in Meshcat and `dsrl replay that` records it). We record
+# its episode on the same bed as above, `digging_episode_learned.html`.
 #
 # The stiffness is an output of the GMR, so it is a *field* over the task plane,
 # Rey Eq. (36): `policy.predict(x)["stiffness"]` at `x = [x1, x2] - goal`. Below, the
@@ -224,9 +226,12 @@ print("wrote", OUT / "digging_episode.json")
 # %%
 learned = GmrPolicy.load(resource_path("data", "digging", "learned_s0_150_seed0.npz"))
 demonstrated = initial_policy(cfg, 150.0)
-learned_backend = DiggingBackend(learned, cfg, [bed])
-learned_batch = learned_backend.run(learned.theta[None])
+run["policy"] = learned                 # the same recording, with the learned policy
+learned_html = record_html(build, simulate, OUT / "digging_episode_learned.html",
+                           meshcat=meshcat, decorate=decorate, view=set_perspective_view)
+learned_batch, learned_backend = run["batch"], run["backend"]
 assert not learned_batch.failed[0], learned_backend.last_reasons
+print("wrote", learned_html)
 demo_batch = batch if s0 == 150.0 else \
     DiggingBackend(demonstrated, cfg, [bed]).run(demonstrated.theta[None])
 

@@ -103,7 +103,9 @@ def check_05(n: dict, out: Path) -> None:
     assert summary["payload_N"] == pytest.approx(n["payload_N"], rel=1e-5)
     assert summary["total"] == pytest.approx(n["total_cost"], rel=1e-5)
     # the shipped learned policy: its own episode on the same bed
-    _files(out, "stiffness_field.png")
+    _files(out, "stiffness_field.png", "digging_episode_learned.html")
+    learned_page = static_html_summary((out / "digging_episode_learned.html").read_text())
+    assert learned_page["has_animation"] and learned_page["n_frames"] == page["n_frames"]
     assert math.isfinite(n["learned_total_cost"]) and n["learned_total_cost"] > 0
     assert n["learned_total_cost"] != pytest.approx(n["total_cost"], rel=1e-3)
     # its stiffness output, not the smoke policy's s0 = 250 N/m, nor the demonstrated 150
