@@ -51,7 +51,11 @@ from _cli import CONFIGS, parser  # noqa: E402
 from dsrl_drake.core.config import load_yaml  # noqa: E402
 from dsrl_drake.core.io import write_json  # noqa: E402
 from dsrl_drake.learning.exploration import DiagonalNoise, homogeneous_variances  # noqa: E402
-from dsrl_drake.learning.pi2 import RolloutResult  # noqa: E402
+from dsrl_drake.learning.pi2 import (  # noqa: E402
+    GmrControlModel,
+    RolloutResult,
+    policy_basis_activation,
+)
 from dsrl_drake.policies.recruit import (  # noqa: E402
     propose_center,
     push_coverage,
@@ -109,21 +113,14 @@ def extended_sampler(old_sampler, new_policy, spec):
                         f"{type(old_sampler).__name__}")
     hv = homogeneous_variances(new_policy, spec.mu_v, mode=spec.mode, floor=spec.floor,
                                block_scales=spec.block_scales)
-    n_old = old_sampler.n_params
-    return DiagonalNoise(np.concatenate([old_sampler.variances, hv[n_old:]]))
+    return old_sampler.extended(hv[old_sampler.n_params:])
 
 
 def extended_learner(problem, learner, new_policy):
-    """A learner of ``new_policy`` continuing ``learner`` (same config, seed, update counter)."""
-    st = dict(learner.state())
-    n_add = new_policy.n_params - learner.n_params
-    added = new_policy.theta[learner.n_params:]
-    st["theta"] = new_policy.theta
-    st["theta0"] = np.concatenate([np.asarray(st["theta0"], float), added])
-    st["elite_thetas"] = np.zeros((0, learner.n_params + n_add))
-    for k in [k for k in st if k.startswith("elite_") and k != "elite_thetas"]:
-        del st[k]
-    return problem.learner_from_state(st)
+    """A learner of ``new_policy`` continuing ``learner`` (:meth:`Pi2Learner.extended`)."""
+    return learner.extended(new_policy.theta[learner.n_params:], problem.sampler,
+                            control_matrix=GmrControlModel(new_policy),
+                            basis_activation=policy_basis_activation(new_policy))
 
 
 def update_weights(eps: np.ndarray, dtheta: np.ndarray) -> np.ndarray:

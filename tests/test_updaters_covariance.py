@@ -313,3 +313,65 @@ def test_ask_many_equals_ask_for_adaptive_learners():
     for lr_a, lr_b, r, rec in zip(a, b, res, recs):
         assert lr_b.tell(r) == rec
         np.testing.assert_array_equal(lr_a.covariance, lr_b.covariance)
+
+
+@pytest.mark.parametrize("update", ["pibb", "pibb-cma", "cem", "cma-es"])
+def test_extended_learner_keeps_what_it_learned(tmp_path, update):
+    """New parameters appended (a recruited Gaussian): theta, counter and history kept,
+    the learned covariance block kept, the new coordinates at their initial variances,
+    uncorrelated; the extended learner checkpoints and resumes bit-identically."""
+    target = np.array([2.0, -1.0, 0.5, 3.0, 1.0, -2.0])
+    var = np.array([0.5, 0.5, 2.0, 0.0])
+    config = Pi2Config(n_rollouts=6, update=update, annealing="none", seed=5,
+                       **({} if update == "pibb" else {"eigenvalue_floor": 0.01}))
+
+    def step(lr, n):
+        thetas, _ = lr.ask()
+        return lr.tell({"terminal": ((thetas - target[:n]) ** 2).sum(axis=1)})
+
+    lr = Pi2Learner(np.zeros(4), DiagonalNoise(var), config)
+    for _ in range(3):
+        step(lr, 4)
+    new_var = np.array([0.3, 0.0])                          # the second new one frozen
+    sampler = DiagonalNoise(var).extended(new_var)
+    np.testing.assert_array_equal(sampler.variances, [0.5, 0.5, 2.0, 0.0, 0.3, 0.0])
+    ext = lr.extended([0.25, -0.5], sampler)
+    np.testing.assert_array_equal(ext.theta, np.concatenate([lr.theta, [0.25, -0.5]]))
+    np.testing.assert_array_equal(ext.theta0, [0, 0, 0, 0, 0.25, -0.5])
+    assert ext.update_index == lr.update_index == 3
+    assert ext.history == lr.history and ext.n_elite_available == 0
+    if update == "pibb":
+        assert ext.covariance is None
+    else:
+        np.testing.assert_array_equal(ext.free_indices, [0, 1, 2, 4])
+        C = ext.covariance
+        np.testing.assert_array_equal(C[:4, :4], lr.covariance)
+        assert C[4, 4] == pytest.approx(0.3, rel=1e-14)       # sigma^2 C' = v_new
+        assert np.all(C[4, :4] == 0) and np.all(C[:, 5] == 0)
+        a, b = ext.covariance_state, lr.covariance_state
+        assert a.sigma == b.sigma
+        np.testing.assert_array_equal(a.p_c, np.append(b.p_c, 0.0))
+        np.testing.assert_array_equal(a.p_s, np.append(b.p_s, 0.0))
+    thetas, eps = ext.ask()
+    assert thetas.shape == (6, 6) and np.all(eps[:, 5] == 0)
+    # checkpoint / resume of the extended learner
+    np.savez(tmp_path / "s.npz", **ext.state())
+    with np.load(tmp_path / "s.npz", allow_pickle=False) as z:
+        back = Pi2Learner.from_state(dict(z), sampler)
+    for lr_ in (ext, back):
+        for _ in range(2):
+            step(lr_, 6)
+    np.testing.assert_array_equal(back.theta, ext.theta)
+    if update != "pibb":
+        np.testing.assert_array_equal(back.covariance, ext.covariance)
+
+
+def test_extended_learner_bad_input():
+    lr = Pi2Learner(np.zeros(2), DiagonalNoise(VAR), cfg("pibb-cma"))
+    told(lr, [0.0, 1.0, 2.0])
+    with pytest.raises(ValueError, match="empty"):
+        lr.extended([], DiagonalNoise(VAR))
+    with pytest.raises(ValueError, match="explores 2 parameters; the extended theta has 3"):
+        lr.extended([0.0], DiagonalNoise(VAR))
+    with pytest.raises(ValueError, match="first P variances"):
+        lr.extended([0.0], DiagonalNoise([2.0, 4.0, 1.0]))

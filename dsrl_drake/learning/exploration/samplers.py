@@ -83,6 +83,12 @@ class DiagonalNoise:
         v = check_positive("variance", variance, allow_zero=True)
         return cls(np.full(n, v))
 
+    def extended(self, variances) -> DiagonalNoise:
+        """These variances with ``variances`` appended (new parameters, e.g. the kernel of
+        a recruited Gaussian, :meth:`~dsrl_drake.learning.pi2.Pi2Learner.extended`)."""
+        added = as_float_array("variances", variances, ndim=1)
+        return DiagonalNoise(np.concatenate([self.variances, added]))
+
     def sample(self, rng, theta=None, n: int = 1, scale: float = 1.0) -> np.ndarray:
         """Draw ``n`` noise vectors.
 

@@ -726,6 +726,67 @@ class Pi2Learner:
             rec[key] = float(v[0])
         return dict(rec)
 
+    # ------------------------------------------------------------- new parameters
+    def extended(self, added_theta, sampler, *, control_matrix: Callable | None = None,
+                 basis_activation: Callable | None = None) -> Pi2Learner:
+        """This learner continued on ``theta' = [theta, added_theta]`` (parameters appended,
+        e.g. the kernel of a recruited Gaussian, :func:`~dsrl_drake.policies.recruit.recruit`).
+
+        Kept: the config (seed, update rule), the update counter and the history, so
+        the next :meth:`ask` is update ``update_index`` of the same noise streams (drawn
+        in the new dimension). ``theta0`` is extended with ``added_theta`` (the new
+        parameters start where they are inserted). The reused elites are dropped: their
+        rollouts ran the old parameterization. An adapted covariance keeps what it
+        learned on the old free coordinates and starts the new ones at the sampler's
+        initial variances (``sampler.variances[P:]``, the homogeneous rule of Rey Eq.
+        (14)-(18) for a recruited kernel): ``C' = diag(C, v_new / sigma^2)`` so that
+        their exploration ``sigma^2 C'`` is ``v_new``, uncorrelated with the old ones;
+        CMA-ES's evolution paths get zeros there and its learning rates are those of
+        the new dimension. ``control_matrix`` / ``basis_activation``: those of the new
+        policy (``Pi2Learner.from_policy`` of it gives them).
+
+        Parameters
+        ----------
+        added_theta : array (n_add,)
+        sampler
+            The exploration of the extended theta: ``n_params = P + n_add``; for an
+            adaptive update its first P variances (and tied mask) are those the
+            learner was built with.
+
+        Returns
+        -------
+        Pi2Learner
+        """
+        added = as_float_array("added_theta", added_theta, ndim=1)
+        if added.size == 0:
+            raise ValueError("added_theta is empty: nothing to extend")
+        P, n_new = self.n_params, self.n_params + added.size
+        if getattr(sampler, "n_params", n_new) != n_new:
+            raise ValueError(f"the sampler explores {sampler.n_params} parameters; the "
+                             f"extended theta has {n_new} ({P} + {added.size})")
+        obj = type(self)(np.concatenate([self._theta0, added]), sampler, self.config,
+                         control_matrix=control_matrix, basis_activation=basis_activation)
+        obj._theta = np.concatenate([self._theta, added])
+        obj._update = self._update
+        obj._history = [dict(r) for r in self._history]
+        obj._components = self._components
+        if self._adaptive:
+            old = self._free
+            if not np.array_equal(obj._free[:old.size], old) or \
+                    not np.allclose(obj._var0[:old.size], self._var0, rtol=1e-12, atol=0):
+                raise ValueError("the extended sampler changes the exploration of the old "
+                                 "parameters: its first P variances must be the learner's")
+            new_var = obj._var0[old.size:]
+            c = self._cov
+            n_f = obj._free.size
+            C = np.zeros((n_f, n_f))
+            C[:old.size, :old.size] = c.C
+            C[old.size:, old.size:] = np.diag(new_var / c.sigma ** 2)
+            pad = np.zeros(n_f - old.size)
+            obj._cov = CovarianceState(C, float(c.sigma), np.concatenate([c.p_c, pad]),
+                                       np.concatenate([c.p_s, pad]))
+        return obj
+
     # ----------------------------------------------------------------- checkpoints
     def state(self) -> dict[str, Any]:
         """Checkpoint as a flat dict of numpy arrays and plain values (npz/JSON-able).
