@@ -15,7 +15,7 @@ import pickle
 import numpy as np
 import pytest
 from support import flaky as T
-from support.optional import require_ray
+from support.optional import require_ray, under_ci
 
 from dsrl_drake.learning.costs import TrajectoryBatch
 from dsrl_drake.plants.point_mass import HalfPlaneSpec, PointMassConfig, Situation
@@ -371,6 +371,28 @@ def test_ray_reference_scenario_on_a_shared_instance(ray_flaky, scen):
     with RayBackend(scen["specs"]["ref_drake"], n_workers=2, cpus_per_worker=0.5) as rb:
         assert_same(rb.run(scen["thetas"]["ref_drake"], SEEDS), scen["expected"]["ref_drake"])
     assert ray.is_initialized()  # it joined the fixture's instance: closing leaves it up
+
+
+def test_ray_actors_preload_the_allocator_like_the_pool(ray_flaky, scen):
+    """preload='jemalloc' maps jemalloc into each actor (runtime_env LD_PRELOAD);
+    preload=None leaves the default allocator; the rollouts are the same."""
+    from dsrl_drake.rollouts.parallel import find_allocator
+    from dsrl_drake.rollouts.ray_backend import RayBackend
+
+    lib = find_allocator("jemalloc")
+    if lib is None:
+        msg = "libjemalloc2 not installed (.ci/install_system.sh installs it)"
+        if under_ci():
+            pytest.fail(f"CI=true: {msg}")
+        pytest.skip(msg)
+    th = scen["thetas"]["ref_numpy"]
+    for preload, want in (("jemalloc", lib), (None, None)):
+        with RayBackend(scen["specs"]["ref_numpy"], n_workers=1, cpus_per_worker=0.5,
+                        preload=preload) as rb:
+            assert rb.preload == want
+            assert_same(rb.run(th, SEEDS), scen["expected"]["ref_numpy"])
+            infos = [i for i in rb.actor_infos if i is not None]
+            assert infos and all(i["allocator"] == want for i in infos)
 
 
 def test_ray_missing_gives_an_install_hint(monkeypatch):

@@ -35,6 +35,7 @@ import numpy as np
 
 from dsrl_drake.core.checks import check_int
 from dsrl_drake.learning.costs import TrajectoryBatch
+from dsrl_drake.rollouts._preload import loaded_allocator, resolve_preload
 from dsrl_drake.rollouts.chunked import ChunkedBackend, Outcome, RolloutStats
 from dsrl_drake.rollouts.spec import BackendSpec
 from dsrl_drake.rollouts.worker import ChunkResult, WorkerBackend
@@ -68,7 +69,8 @@ class _RayWorker:
     def info(self) -> dict[str, Any]:
         import ray
 
-        return {**self.worker.info(), "node_id": ray.get_runtime_context().get_node_id()}
+        return {**self.worker.info(), "node_id": ray.get_runtime_context().get_node_id(),
+                "allocator": loaded_allocator()}
 
     def run_chunk(self, indices, thetas, seeds, situations=None) -> ChunkResult:
         return self.worker.run_chunk(np.asarray(indices), np.asarray(thetas),
@@ -106,6 +108,15 @@ class RayBackend(ChunkedBackend):
     sys_path : sequence of str
         Folders each actor prepends to its ``sys.path`` before building the backend
         (module docstring).
+    preload : str, path or None
+        Native allocator preloaded into the actors, as for the process pool
+        (:func:`~dsrl_drake.rollouts.parallel.resolve_preload`): ``"auto"`` (default)
+        jemalloc when this machine has it (``DSRL_PRELOAD`` overrides), ``None`` off.
+        It goes in the actors' ``runtime_env`` (``env_vars: LD_PRELOAD``), merged
+        with a job-level ``runtime_env``; on a cluster the library must exist at
+        the same path on every node (else the dynamic loader ignores it with a
+        warning). :attr:`preload` is the library asked for, ``actor_infos[i]
+        ["allocator"]`` what each actor has mapped.
     start_timeout : float or None
         Seconds a run (or :meth:`start`) waits for an actor to be placed and built
         while no actor is up to take rollouts (the cluster lacks the CPUs, every
@@ -126,7 +137,8 @@ class RayBackend(ChunkedBackend):
                  n_workers: int | None = None, chunk: int | None = None, *,
                  cpus_per_worker: float = 1.0, init_kwargs: dict[str, Any] | None = None,
                  sys_path: Sequence[str | os.PathLike] = (),
-                 start_timeout: float | None = 600.0) -> None:
+                 start_timeout: float | None = 600.0,
+                 preload: str | os.PathLike | None = "auto") -> None:
         ray = import_ray()
         if not isinstance(spec, BackendSpec):
             raise TypeError(f"spec must be a BackendSpec, got {type(spec).__name__}")
@@ -158,7 +170,15 @@ class RayBackend(ChunkedBackend):
         self.cpus_per_worker = float(cpus_per_worker)
         self.sys_path = tuple(os.fspath(p) for p in sys_path)
         self.start_timeout = None if start_timeout is None else float(start_timeout)
-        self._actor_cls = ray.remote(num_cpus=self.cpus_per_worker, max_restarts=0)(_RayWorker)
+        lib, note = resolve_preload(preload)
+        #: The library preloaded into the actors (None: the default allocator).
+        self.preload: str | None = lib
+        #: Why a requested preload is not used ("" when it is, or when none was asked).
+        self.preload_note: str = note
+        options: dict[str, Any] = dict(num_cpus=self.cpus_per_worker, max_restarts=0)
+        if lib is not None:
+            options["runtime_env"] = {"env_vars": {"LD_PRELOAD": lib}}
+        self._actor_cls = ray.remote(**options)(_RayWorker)
         self._spec_ref = None
         # one slot per worker: its actor (None: none, e.g. it died while starting), its
         # info once it is up; _starting maps the info calls of actors not yet up to slots
