@@ -11,10 +11,10 @@
 # # Tutorial 5: the digging scene
 #
 # Rey Sec. 6: a KUKA iiwa scoops gravel with a shovel. The policy is a GMR of the
-# teacher's demonstrations with inputs [x1, x2] (the shovel tip in the vertical
-# task plane), outputs the velocity, the pitch rate omega and a stiffness s
-# (Rey Eq. (36)); the reference integrator gives [x1, x2, phi]^ref (Eq. (37)-(38));
-# `CartesianImpedanceController` (tutorial 4) drives the arm; the shovel hangs on a
+# teacher's demonstrations with inputs [x1, x2] (the shovel's TCP, the centre of its
+# blade floor, in the vertical task plane), outputs the velocity, the pitch rate omega
+# and a stiffness s (Rey Eq. (36)); the reference integrator gives [x1, x2, phi]^ref
+# (Eq. (37)-(38)); `CartesianImpedanceController` (tutorial 4) drives the arm; the shovel hangs on a
 # weld whose reaction force is the F/T sensor that weighs the payload. The cost of
 # an episode is Rey Eq. (35): the gravel term W_target - W (W the collected
 # payload weight, see `ERRATA.md`), the distance to the goal, the interaction
@@ -45,7 +45,7 @@ import numpy as np
 from pydrake.geometry import Rgba, Sphere
 from pydrake.math import RigidTransform
 
-from dsrl_drake.evaluation import blade_depth, phase_means
+from dsrl_drake.evaluation import blade_points, deepest, phase_means
 from dsrl_drake.learning import payload_weight
 from dsrl_drake.policies import GmrPolicy
 from dsrl_drake.resources import resource_path
@@ -59,6 +59,7 @@ from dsrl_drake.scenarios.digging import (
     load_digging_config,
     settle_bed,
 )
+from dsrl_drake.scenarios.models import SHOVEL_BLADE_BOTTOM
 from dsrl_drake.viz import (
     add_polyline,
     record_html,
@@ -126,7 +127,7 @@ print(f"bed {bed.name!r}: {bed.count} pebbles, surface {1e3 * bed.surface:.1f} m
 #
 # `decorate` adds what the replay does not show by itself, in the task plane
 # (projected onto the front face of the gravel box): **blue** the reference path
-# [x1, x2]^ref, **red** the measured path of the shovel tip, **green** the goal, and
+# [x1, x2]^ref, **red** the measured path of the TCP, **green** the goal, and
 # two markers moving along both paths.
 
 # %%
@@ -218,10 +219,15 @@ print("wrote", OUT / "digging_episode.json")
 # The stiffness is an output of the GMR, so it is a *field* over the task plane,
 # Rey Eq. (36): `policy.predict(x)["stiffness"]` at `x = [x1, x2] - goal`. Below, the
 # learned field next to the demonstrated one, with the bed's surface
-# (`bed_surface_profile`: each bin's highest pebble top) and the tip paths of one
+# (`bed_surface_profile`: each bin's highest pebble top) and the TCP paths of one
 # episode of each policy on the same bed. Where the blade is below the surface it
-# pushes gravel; `dsrl_drake.evaluation.digging` measures the stiffness there
-# (the study's `profile` stage does it over every seed and bed).
+# pushes gravel: `blade_points` puts the bottom face of the blade floor
+# (`SHOVEL_BLADE_BOTTOM`, heel to tip, in the TCP frame) in the task plane from the
+# logged pose [x1, x2, phi], `deepest` gives its depth below the surface, and
+# `phase_means` the stiffness before the blade enters the gravel, from entry to exit,
+# and after (the study's `profile` stage does it over every seed and bed). With
+# `DSRL_TUTORIAL_QUICK=1` this runs on the smoke scene: its 1 s episode ends before
+# the scoop, and the "demonstrated" field is the smoke scene's fit at s0 = 150 N/m.
 
 # %%
 learned = GmrPolicy.load(resource_path("data", "digging", "learned_s0_150_seed0.npz"))
@@ -249,11 +255,13 @@ for ax, (name, field), b in zip(axes, fields.items(), (demo_batch, learned_batch
     im = ax.pcolormesh(x1, x2, field, vmin=0, vmax=vmax, cmap="viridis", shading="auto")
     ax.stairs(surface["heights"], surface["edges"], color="w", lw=1.5,
               label="bed surface (start)")
-    tip = b.x[0, 0, :, :2] + goal[:2]
-    ax.plot(tip[:, 0], tip[:, 1], color="C3", lw=1.5, label="shovel tip")
+    pose = b.x[0, 0, :-1] + goal                      # [x1, x2, phi] at steps 0..n-1
+    ax.plot(pose[:, 0], pose[:, 1], color="C3", lw=1.5, label="TCP path")
     ax.plot(*goal[:2], "o", color="C2", label="goal")
     ax.set(title=f"stiffness field: {name}", xlabel="x1 (m)", aspect="equal")
-    depth = blade_depth(tip[:-1], surface["edges"], surface["heights"])
+    floor = surface["floor_z"]
+    depth = deepest(blade_points(pose, SHOVEL_BLADE_BOTTOM), surface["edges"],
+                    surface["heights"] - floor, floor_z=floor)
     profiles[name] = phase_means(b.stiffness[0, 0, :, 0][None], depth[None])
 axes[0].set_ylabel("x2 (m)")
 axes[0].legend(fontsize=7, loc="upper left")
@@ -262,8 +270,9 @@ fig.savefig(OUT / "stiffness_field.png", dpi=110)
 plt.close(fig)
 print("wrote", OUT / "stiffness_field.png")
 for name, ph in profiles.items():
-    print(f"{name}: stiffness before the gravel {ph['approach'][0]:.0f} N/m, in it "
-          f"{ph['in_gravel'][0]:.0f} N/m ({100 * ph['fraction_in'][0]:.0f} % of the episode)")
+    print(f"{name}: stiffness before the gravel {ph['approach'][0]:.0f} N/m, from entry to "
+          f"exit {ph['in_gravel'][0]:.0f} N/m (blade in the gravel "
+          f"{100 * ph['fraction_in'][0]:.0f} % of the episode)")
 learned_payload = float(payload_weight(learned_batch.extras["wrench"],
                                        learned_batch.extras["empty_weight"],
                                        cfg.payload_window_steps)[0, 0])

@@ -79,6 +79,9 @@ def main(argv: list[str] | None = None) -> dict | None:
     ap.add_argument("--ray-address", default=None, help="Ray cluster (default: local)")
     ap.add_argument("--smoke", action="store_true",
                     help="the study scaled down to the smoke scene (tests)")
+    ap.add_argument("--force", action="store_true",
+                    help="take over a study lock left by a process on another host "
+                         "(default: refuse)")
     args = ap.parse_args(argv)
     try:
         reg, sha = load_preregistration(args.registration)
@@ -104,7 +107,7 @@ def main(argv: list[str] | None = None) -> dict | None:
                              budget=Budget(None if args.budget_minutes is None
                                            else 60.0 * args.budget_minutes),
                              overrides=overrides)
-        summary = study.run(stages)
+        summary = study.run(stages, force=args.force)
     except (ConfigError, ValueError, FileNotFoundError, RunLockedError) as e:
         print(f"fig16_17_digging: {e}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -20,8 +20,8 @@ after ``last_update``) and learning continues:
 - exploration: the old per-parameter variances unchanged, the new kernel's from
   :func:`~dsrl_drake.learning.exploration.homogeneous_variances` of the recruited
   policy (relative mode: ``mu_v`` times the current speed at the new centre);
-- learner: restarted from its own checkpoint (``Pi2Learner.state()``) with theta and
-  theta0 extended and the reused elites dropped; the update counter continues, so the
+- learner: ``Pi2Learner.extended`` (theta and theta0 extended, the reused elites
+  dropped, an adapted covariance extended); the update counter continues, so the
   annealing (Rey Alg. 1 line 11) and the seed streams ``(u, r)`` go on as in the
   baseline arm;
 - backend: rebuilt by ``runs.build_problem`` for the recruited policy.

@@ -149,8 +149,9 @@ def test_changed_inputs_are_refused(tmp_path):
 
 
 def test_stiffness_profile_of_a_planted_scoop():
-    """A tip that goes down through a flat surface and back up; the learned stiffness
-    300 N/m below the surface, 50 N/m above it; initial 100 N/m throughout."""
+    """A blade point that goes down through a flat surface and back up; the learned
+    stiffness 300 N/m below the surface, 50 N/m above it; initial 100 N/m throughout.
+    Bed 9's surface is 5 cm lower than bed 7's; a third bed's final rollout failed."""
     from dsrl_drake.runs.digging_study import profile_summary, stiffness_profile
 
     n, dt = 100, 0.01
@@ -159,32 +160,45 @@ def test_stiffness_profile_of_a_planted_scoop():
     x2 = 0.2 - 0.2 * np.sin(np.pi * s)            # world height: 0.2 -> 0.0 -> 0.2
     x1 = 0.2 + 0.6 * s
     x = np.stack([x1, x2, np.zeros(n + 1)], axis=-1) - goal
-    x = np.broadcast_to(x, (2, 2, n + 1, 3)).copy()
-    surf = {"edges": np.array([0.0, 0.5, 1.0]), "heights": np.array([0.1, 0.1]),
-            "floor_z": 0.0}
-    inside = (x2[:n] < 0.1)
-    K = np.empty((2, 2, n))
+    x = np.broadcast_to(x, (2, 3, n + 1, 3)).copy()
+    x[1, 2] = np.nan                               # bed 11: the final rollout failed
+    flat = {h: {"edges": np.array([0.0, 0.5, 1.0]), "heights": np.array([h, h]),
+                "floor_z": 0.0} for h in (0.1, 0.05)}
+    surfaces = {7: flat[0.1], 9: flat[0.05], 11: flat[0.1]}
+    inside7, inside9 = x2[:n] < 0.1, x2[:n] < 0.05
+    K = np.empty((2, 3, n))
     K[0] = 100.0
-    K[1] = np.where(inside, 300.0, 50.0)
-    prof = stiffness_profile(x, K, {7: surf, 9: surf}, [7, 9], goal=goal, dt=dt, s0=100,
-                             seed=3)
-    assert prof["beds"] == [7, 9] and prof["seed"] == 3
+    K[1, 0] = np.where(inside7, 300.0, 50.0)
+    K[1, 1] = np.where(inside9, 300.0, 50.0)
+    K[1, 2] = np.nan
+    prof = stiffness_profile(x, K, surfaces, [7, 9, 11], goal=goal, dt=dt, s0=100, seed=3,
+                             blade=np.zeros((1, 2)))
+    assert prof["beds"] == [7, 9, 11] and prof["seed"] == 3
     fin = prof["final"]
-    assert fin["phases"]["in_gravel"] == [300.0, 300.0]
-    assert fin["phases"]["approach"] == [50.0, 50.0]
-    assert fin["phases"]["after"] == [50.0, 50.0]
-    first = int(np.argmax(inside))
-    assert fin["entry_s"] == [first * dt] * 2
-    assert prof["initial"]["fraction_in"][0] == pytest.approx(inside.mean())
-    # depth: surface 0.1 minus the tip height; deepest 0.1 m at mid-scoop
-    assert max(prof["initial"]["max_depth"]) == pytest.approx(0.1, abs=1e-3)
+    assert fin["phases"]["in_gravel"][:2] == [300.0, 300.0]
+    assert fin["phases"]["approach"][:2] == [50.0, 50.0]
+    assert fin["phases"]["after"][:2] == [50.0, 50.0]
+    assert np.isnan(fin["phases"]["in_gravel"][2]) and fin["n_failed"] == 1
+    first7, first9 = int(np.argmax(inside7)), int(np.argmax(inside9))
+    assert first9 > first7                          # the lower surface is met later
+    assert fin["entry_s"] == [first7 * dt, first9 * dt, None]
+    ini = prof["initial"]
+    assert ini["fraction_in"] == pytest.approx([inside7.mean(), inside9.mean(),
+                                                inside7.mean()])
+    # deepest: surface minus the lowest height (0 at mid-scoop)
+    assert ini["max_depth"] == pytest.approx([0.1, 0.05, 0.1], abs=1e-3)
+    # curves over the beds: the failed final rollout is left out, not counted "out"
+    mid = n // 2 // 10
+    assert ini["curves"]["in_gravel"][mid] == 1.0 and fin["curves"]["in_gravel"][mid] == 1.0
     assert len(prof["t"]) == 10 and prof["t"][0] == pytest.approx(0.045)
     summ = profile_summary([prof, prof], n_boot=200, level=0.95, seed=0)
+    # paired per bed: beds 7 and 9 (bed 11 has no final), +200 in the gravel
     assert summ["phases"]["in_gravel"]["per_seed_change"] == [200.0, 200.0]
     assert summ["phases"]["approach"]["per_seed_change"] == [-50.0, -50.0]
     assert summ["in_minus_approach_change"]["mean"] == 250.0
     with pytest.raises(ValueError, match="disagree"):
-        stiffness_profile(x, K[:, :1], {7: surf}, [7], goal=goal, dt=dt, s0=100, seed=0)
+        stiffness_profile(x, K[:, :1], {7: flat[0.1]}, [7], goal=goal, dt=dt, s0=100,
+                          seed=0, blade=np.zeros((1, 2)))
 
 
 def test_one_study_process_per_directory(tmp_path):

@@ -185,7 +185,6 @@ def test_fig16_17_study_smoke_budget_and_resume(tmp_path):
     # item 4: the stiffness profile, from the run's evaluation (no new simulation)
     assert (out / "fig16_stiffness_profile.png").is_file()
     prof = json.loads((out / "profile" / "s0_150_seed0.json").read_text())
-    assert prof["beds"] == run["eval_beds"]
     # the binned curve (equal bins) averages to the run's own mean stiffness
     for w in ("initial", "final"):
         assert np.mean(prof[w]["curves"]["stiffness"]) == pytest.approx(

@@ -352,6 +352,10 @@ def test_extended_learner_keeps_what_it_learned(tmp_path, update):
         assert a.sigma == b.sigma
         np.testing.assert_array_equal(a.p_c, np.append(b.p_c, 0.0))
         np.testing.assert_array_equal(a.p_s, np.append(b.p_s, 0.0))
+    if update in ("cma-es",):
+        assert (lr._cma.n, ext._cma.n) == (3, 4)          # rates of the new dimension
+    if update != "pibb":                                  # the floor: diag(v_old, v_new)
+        np.testing.assert_array_equal(ext._var0, [0.5, 0.5, 2.0, 0.3])
     thetas, eps = ext.ask()
     assert thetas.shape == (6, 6) and np.all(eps[:, 5] == 0)
     # checkpoint / resume of the extended learner
@@ -375,3 +379,25 @@ def test_extended_learner_bad_input():
         lr.extended([0.0], DiagonalNoise(VAR))
     with pytest.raises(ValueError, match="first P variances"):
         lr.extended([0.0], DiagonalNoise([2.0, 4.0, 1.0]))
+    plain = Pi2Learner(np.zeros(2), DiagonalNoise(VAR), Pi2Config(n_rollouts=3, seed=0))
+    with pytest.raises(ValueError, match="first P variances"):    # also without adaptation
+        plain.extended([0.0], DiagonalNoise([100.0, 4.0, 1.0]))
+    per = Pi2Learner(np.zeros(2), DiagonalNoise(VAR), Pi2Config(
+        n_rollouts=3, seed=0, bounds=([-1.0, -2.0], None)))
+    with pytest.raises(ValueError, match="pi2.bounds is given per parameter"):
+        per.extended([0.0], DiagonalNoise(VAR).extended([1.0]))
+    scalar = Pi2Learner(np.zeros(2), DiagonalNoise(VAR), Pi2Config(
+        n_rollouts=3, seed=0, bounds=(-1.0, 1.0)))                 # scalar bounds extend
+    assert scalar.extended([0.5], DiagonalNoise(VAR).extended([1.0])).n_params == 3
+
+
+def test_extended_learner_refuses_stable_sampling(nshape_policy):
+    from dsrl_drake.learning.exploration import StableNoise
+
+    class Stable3(DiagonalNoise):                  # a stand-in with the stable flag
+        requires_convex_update = True
+
+    lr = Pi2Learner(np.zeros(2), DiagonalNoise(VAR), Pi2Config(n_rollouts=3, seed=0))
+    with pytest.raises(ValueError, match="stable"):
+        lr.extended([0.0], Stable3([1.0, 4.0, 1.0]))
+    assert StableNoise.requires_convex_update            # the real one carries the flag

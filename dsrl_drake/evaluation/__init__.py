@@ -33,8 +33,8 @@ _EXPORTS: dict[str, str] = {
                      "summary_markdown"), "lasa"),
     **dict.fromkeys(("bootstrap_ci", "crossed_bootstrap_ci", "holm", "intersection_union",
                      "sign_flip_test", "smallest_sign_flip_p", "verdict"), "stats"),
-    **dict.fromkeys(("PHASES", "blade_depth", "phase_means", "surface_profile", "time_bins"),
-                    "digging"),
+    **dict.fromkeys(("PHASES", "blade_depth", "blade_points", "deepest", "phase_means",
+                     "surface_profile", "time_bins"), "digging"),
 }
 
 __all__ = sorted(_EXPORTS)

@@ -6,10 +6,12 @@ to check that on logged rollouts, with no Drake:
 
 - :func:`surface_profile`: the surface of a settled bed as a step function of x1
   (bins along the box, each bin's highest pebble top);
-- :func:`blade_depth`: how far the shovel tip is below that surface at each sample
-  (positive: in the gravel);
+- :func:`blade_points`: points fixed on the shovel (e.g. the bottom corners of its
+  blade) in the task plane, from the logged tool pose ``[x1, x2, phi]``;
+- :func:`blade_depth`: how far points are below that surface at each sample
+  (positive: in the gravel); :func:`deepest` the deepest of several points;
 - :func:`phase_means`: the mean of a signal (the applied stiffness) before the blade
-  enters the gravel, while it is in it, and after it leaves;
+  enters the gravel, from its first entry to its last exit, and after it;
 - :func:`time_bins`: a signal averaged over bins of time (for curves over seeds).
 
 The surface is the bed's *initial* surface: the blade moves gravel as it digs, so
@@ -24,7 +26,8 @@ import numpy as np
 
 from dsrl_drake.core.checks import as_float_array
 
-__all__ = ["PHASES", "blade_depth", "phase_means", "surface_profile", "time_bins"]
+__all__ = ["PHASES", "blade_depth", "blade_points", "deepest", "phase_means",
+           "surface_profile", "time_bins"]
 
 #: The phases of a scoop, in order (see :func:`phase_means`).
 PHASES: tuple[str, ...] = ("approach", "in_gravel", "after")
@@ -72,14 +75,47 @@ def surface_profile(centres: np.ndarray, radii: np.ndarray | float, x_min: float
     return edges, tops
 
 
+def blade_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points fixed on the tool, in the task plane, from the planar tool pose.
+
+    Parameters
+    ----------
+    pose : array (..., 3)
+        ``[x1, x2, phi]``: the tool frame's position and pitch (world x, world z, the
+        angle of its x axis from world x towards world z; the convention of
+        :func:`~dsrl_drake.plants.cartesian_kinematics.planar_pose`).
+    points : array (m, 2)
+        ``(a, b)`` in the tool frame: ``a`` along its x axis, ``b`` along its z axis
+        (m), e.g. :data:`~dsrl_drake.scenarios.models.SHOVEL_BLADE_BOTTOM`.
+
+    Returns
+    -------
+    array (..., m, 2)
+        ``[x1, x2] + a [cos phi, sin phi] + b [-sin phi, cos phi]``.
+    """
+    pose = as_float_array("pose", pose, min_ndim=1, shape=(3,), finite=False)
+    pts = as_float_array("points", points, ndim=2, shape=(2,))
+    c, s = np.cos(pose[..., 2])[..., None], np.sin(pose[..., 2])[..., None]
+    a, b = pts[:, 0], pts[:, 1]
+    x1 = pose[..., 0:1] + a * c - b * s
+    x2 = pose[..., 1:2] + a * s + b * c
+    return np.stack([x1, x2], axis=-1)
+
+
+def deepest(points: np.ndarray, edges: np.ndarray, tops: np.ndarray,
+            floor_z: float = 0.0) -> np.ndarray:
+    """The largest :func:`blade_depth` over the points of axis -2 (``(..., m, 2)``)."""
+    return np.max(blade_depth(points, edges, tops, floor_z), axis=-1)
+
+
 def blade_depth(tip: np.ndarray, edges: np.ndarray, tops: np.ndarray,
                 floor_z: float = 0.0) -> np.ndarray:
-    """Depth of the shovel tip below the bed surface (m; > 0: in the gravel).
+    """Depth of points below the bed surface (m; > 0: in the gravel).
 
     Parameters
     ----------
     tip : array (..., 2)
-        Tip positions ``[x1, x2]`` (world, m): x along the box, x2 up.
+        Positions ``[x1, x2]`` (world, m): x along the box, x2 up.
     edges, tops : arrays
         :func:`surface_profile`.
     floor_z : float
@@ -88,8 +124,9 @@ def blade_depth(tip: np.ndarray, edges: np.ndarray, tops: np.ndarray,
     Returns
     -------
     array (...)
-        ``floor_z + surface(x1) - x2``; outside the box along x the surface is the
-        floor (a tip beside the box is never "in the gravel" unless below the floor).
+        ``floor_z + surface(x1) - x2``; outside the box along x (``x1 < edges[0]`` or
+        ``x1 > edges[-1]``) the surface is the floor (a point beside the box is never
+        "in the gravel" unless below the floor); ``x1 = edges[-1]`` is in the last bin.
     """
     tip = as_float_array("tip", tip, min_ndim=1, shape=(2,), finite=False)
     edges, tops = np.asarray(edges, float), np.asarray(tops, float)
@@ -98,6 +135,7 @@ def blade_depth(tip: np.ndarray, edges: np.ndarray, tops: np.ndarray,
                          f"got {edges.shape}")
     x1, x2 = tip[..., 0], tip[..., 1]
     k = np.searchsorted(edges, x1, side="right") - 1
+    k = np.where(x1 == edges[-1], tops.size - 1, k)
     inside = (k >= 0) & (k < tops.size)
     surface = np.where(inside, tops[np.clip(k, 0, tops.size - 1)], 0.0)
     return floor_z + surface - x2
@@ -107,16 +145,19 @@ def phase_means(signal: np.ndarray, depth: np.ndarray, threshold: float = 0.0
                 ) -> dict[str, np.ndarray]:
     """Mean of ``signal`` over each phase of a scoop, per rollout.
 
-    Phases (:data:`PHASES`) on the samples of one rollout: ``approach`` -- before the
-    tip first goes deeper than ``threshold``; ``in_gravel`` -- the samples deeper than
-    ``threshold``; ``after`` -- after the last such sample. A rollout that never
-    enters the gravel has NaN for ``in_gravel`` and ``after``, and all its samples in
-    ``approach``.
+    Phases (:data:`PHASES`), contiguous intervals of the samples of one rollout that
+    cover them all: ``approach`` -- before the first sample deeper than
+    ``threshold`` (the entry); ``in_gravel`` -- from the entry to the last such
+    sample (the exit), both included, so a moment where the blade comes back above
+    the surface in between still counts (``fraction_in`` counts only the samples
+    below it); ``after`` -- after the exit. A rollout that never enters the gravel
+    has all its samples in ``approach`` and NaN for the other two.
 
     Parameters
     ----------
     signal, depth : arrays (R, T)
-        Per rollout and sample (NaN rows, e.g. failed rollouts, give NaN).
+        Per rollout and sample. A row with a non-finite entry in either (a failed
+        rollout) gives NaN everywhere and ``entry = exit = -1``.
     threshold : float
         Depth (m) that counts as in the gravel.
 
@@ -125,29 +166,28 @@ def phase_means(signal: np.ndarray, depth: np.ndarray, threshold: float = 0.0
     dict
         ``"approach"``, ``"in_gravel"``, ``"after"``: (R,) means; ``"entry"``, ``"exit"``:
         (R,) first and last in-gravel sample index (-1 if none); ``"fraction_in"``:
-        (R,) share of the samples in the gravel.
+        (R,) share of the samples deeper than ``threshold``.
     """
     signal = np.atleast_2d(np.asarray(signal, dtype=float))
     depth = np.atleast_2d(np.asarray(depth, dtype=float))
     if signal.shape != depth.shape:
         raise ValueError(f"signal {signal.shape} and depth {depth.shape} must match")
     R, T = signal.shape
-    inside = depth > threshold
+    bad = ~np.isfinite(signal).all(axis=1) | ~np.isfinite(depth).all(axis=1)
+    inside = (depth > threshold) & ~bad[:, None]
     any_in = inside.any(axis=1)
     entry = np.where(any_in, inside.argmax(axis=1), -1)
     exit_ = np.where(any_in, T - 1 - inside[:, ::-1].argmax(axis=1), -1)
     t = np.arange(T)[None]
-    masks = {"approach": t < np.where(any_in, entry, T)[:, None],
-             "in_gravel": inside,
+    start = np.where(any_in, entry, T)[:, None]
+    masks = {"approach": t < start,
+             "in_gravel": (t >= start) & (t <= exit_[:, None]),
              "after": any_in[:, None] & (t > exit_[:, None])}
     out: dict[str, np.ndarray] = {}
     for name, m in masks.items():
         n = m.sum(axis=1)
-        out[name] = np.where(n > 0, np.where(m, signal, 0.0).sum(axis=1) / np.maximum(n, 1),
-                             np.nan)
-    bad = ~np.isfinite(signal).all(axis=1) | ~np.isfinite(depth).all(axis=1)
-    for name in PHASES:
-        out[name][bad] = np.nan
+        mean = np.where(m, signal, 0.0).sum(axis=1) / np.maximum(n, 1)
+        out[name] = np.where((n > 0) & ~bad, mean, np.nan)
     out["entry"], out["exit"] = entry, exit_
     out["fraction_in"] = np.where(bad, np.nan, inside.mean(axis=1))
     return out
@@ -163,7 +203,9 @@ def time_bins(signal: np.ndarray, dt: float, bin_s: float) -> tuple[np.ndarray, 
     if not (dt > 0 and bin_s >= dt):
         raise ValueError(f"need dt > 0 and bin_s >= dt, got dt={dt}, bin_s={bin_s}")
     T = signal.shape[-1]
-    per = max(1, int(round(bin_s / dt)))
+    per = int(round(bin_s / dt))
+    if abs(per * dt - bin_s) > 1e-9 * bin_s:
+        raise ValueError(f"bin_s = {bin_s} is not a whole number of steps dt = {dt}")
     n_bins = -(-T // per)
     pad = n_bins * per - T
     padded = np.concatenate([signal, np.full(signal.shape[:-1] + (pad,), np.nan)], axis=-1)

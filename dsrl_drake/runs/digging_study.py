@@ -19,8 +19,9 @@ stages, each unit written atomically and skipped when found:
    block, reset to the initial value, on the attribution beds;
 5. ``profile`` -- item 4's "why the stiffness goes where it goes": from each run's
    evaluation (initial and final policy on every evaluation bed), the applied
-   stiffness along the scoop against where the shovel tip is below the bed's initial
-   surface (:mod:`dsrl_drake.evaluation.digging`); no simulation (exploratory: not a
+   stiffness along the scoop against where the blade (the deepest point of its
+   bottom face) is below the bed's initial surface
+   (:mod:`dsrl_drake.evaluation.digging`); no simulation (exploratory: not a
    registered test);
 6. ``report`` -- ``summary.json`` (claims, tests, CIs, verdicts; "pending" until every
    registered unit exists) and the figures.
@@ -256,8 +257,12 @@ class DiggingStudy:
         return cfg
 
     # ---------------------------------------------------------------- stages
-    def run(self, stages: tuple[str, ...] = STAGES) -> dict | None:
-        """Run the stages in order; returns the report (when ``"report"`` is asked)."""
+    def run(self, stages: tuple[str, ...] = STAGES, *, force: bool = False) -> dict | None:
+        """Run the stages in order; returns the report (when ``"report"`` is asked).
+
+        The study directory is locked meanwhile (``force``: take over a lock left by a
+        process on another host, :meth:`~dsrl_drake.runs.rundir.RunDir.lock`).
+        """
         bad = set(stages) - set(STAGES)
         if bad:
             raise ValueError(f"unknown stages {sorted(bad)}; known: {STAGES}")
@@ -265,7 +270,7 @@ class DiggingStudy:
 
         # one study process per directory (the stage files are read-modify-written);
         # a second one gets RunLockedError naming the owner
-        with RunDir(self.out).lock():
+        with RunDir(self.out).lock(force=force):
             try:
                 for st in STAGES[:-1]:
                     if st in stages:
@@ -489,6 +494,7 @@ class DiggingStudy:
     def _profile(self, rd: Path, s0: float, seed: int) -> dict:
         from dsrl_drake.runs.rundir import RunDir
         from dsrl_drake.scenarios.digging import load_digging_config
+        from dsrl_drake.scenarios.models import SHOVEL_BLADE_BOTTOM
 
         cfg = load_digging_config(copy.deepcopy(self.scene))
         summary = json.loads((rd / "summary.json").read_text())
@@ -496,7 +502,7 @@ class DiggingStudy:
         beds = [int(b) for b in summary["eval_beds"]]
         return stiffness_profile(ev["x"], ev["stiffness"], self._surfaces(beds), beds,
                                  goal=np.asarray(cfg.episode.goal, float), dt=cfg.dt,
-                                 s0=s0, seed=seed)
+                                 s0=s0, seed=seed, blade=np.asarray(SHOVEL_BLADE_BOTTOM))
 
     # ---------------------------------------------------------------- report
     def report(self) -> dict:
@@ -540,77 +546,96 @@ PROFILE_BIN_S = 0.1  #: s: the time bins of the stored stiffness / depth curves
 
 def stiffness_profile(x: np.ndarray, stiffness: np.ndarray, surfaces: dict[int, dict],
                       beds: list[int], *, goal: np.ndarray, dt: float, s0: float, seed: int,
-                      bin_s: float = PROFILE_BIN_S) -> dict:
-    """One run's stiffness along the scoop against the tip's depth in the gravel.
+                      blade: np.ndarray, bin_s: float = PROFILE_BIN_S) -> dict:
+    """One run's stiffness along the scoop against the blade's depth in the gravel.
 
     Parameters
     ----------
     x : array (2, B, n + 1, 3)
-        Measured ``[x1, x2, phi] - goal`` of the initial (0) and final (1) policy on
-        the B evaluation beds (the run's ``evaluation.npz``).
+        Measured tool pose ``[x1, x2, phi] - goal`` of the initial (0) and final (1)
+        policy on the B evaluation beds (the run's ``evaluation.npz``).
     stiffness : array (2, B, n)
-        Applied stiffness (N/m) at steps 0..n-1.
+        Applied stiffness (N/m) at steps 0..n-1 (paired with the poses 0..n-1).
     surfaces : dict bed -> ``bed_surface_profile`` mapping
     beds : list of int
         The bed of each column.
     goal : array (3,)
     dt : float
+    blade : array (m, 2)
+        Points of the blade in the tool frame whose deepest one is "the blade"
+        (:data:`~dsrl_drake.scenarios.models.SHOVEL_BLADE_BOTTOM`).
 
     Returns
     -------
     dict
         Per policy (``"initial"``, ``"final"``): per-bed phase means of the stiffness
         (:func:`~dsrl_drake.evaluation.digging.phase_means`), entry / exit times (s), the
-        share of the episode in the gravel, and curves over time bins (mean over beds:
-        stiffness, depth, share of beds in the gravel); ``"t"`` the bin centres.
+        share of the episode in the gravel, the largest depth, and curves over time
+        bins (over the beds: mean stiffness, mean depth, share of beds with the blade in
+        the gravel, failed rollouts left out); ``"t"`` the bin centres.
     """
-    from dsrl_drake.evaluation.digging import PHASES, blade_depth, phase_means, time_bins
+    from dsrl_drake.evaluation.digging import PHASES, blade_points, deepest, phase_means, time_bins
 
     x = np.asarray(x, float)
     K = np.asarray(stiffness, float)
     n = K.shape[-1]
     if x.shape[:2] != K.shape[:2] or x.shape[2] != n + 1 or len(beds) != K.shape[1]:
         raise ValueError(f"x {x.shape}, stiffness {K.shape} and {len(beds)} beds disagree")
-    tip = x[:, :, :n, :2] + np.asarray(goal, float)[:2]
-    depth = np.stack([np.stack([blade_depth(tip[w, j], surfaces[b]["edges"],
-                                            surfaces[b]["heights"] - surfaces[b]["floor_z"],
-                                            floor_z=surfaces[b]["floor_z"])
+    pose = x[:, :, :n] + np.asarray(goal, float)
+    pts = blade_points(pose, blade)                              # (2, B, n, m, 2)
+    depth = np.stack([np.stack([deepest(pts[w, j], surfaces[b]["edges"],
+                                        surfaces[b]["heights"] - surfaces[b]["floor_z"],
+                                        floor_z=surfaces[b]["floor_z"])
                                 for j, b in enumerate(beds)]) for w in range(2)])
     res: dict[str, Any] = {"s0": s0, "seed": seed, "beds": beds, "dt": dt, "bin_s": bin_s,
-                           "depth_threshold": 0.0}
+                           "depth_threshold": 0.0,
+                           "blade_points": np.asarray(blade, float).tolist()}
     for w, name in enumerate(("initial", "final")):
+        ok = np.isfinite(K[w]).all(axis=1) & np.isfinite(depth[w]).all(axis=1)
         ph = phase_means(K[w], depth[w])
-        t, k_bins = time_bins(np.nanmean(K[w], axis=0), dt, bin_s)
-        _, d_bins = time_bins(np.nanmean(depth[w], axis=0), dt, bin_s)
-        _, in_bins = time_bins(np.nanmean(depth[w] > 0, axis=0), dt, bin_s)
+        inside = np.where(ok[:, None], depth[w] > 0, np.nan)
+        curves = {}
+        for key, v in (("stiffness", K[w]), ("depth", depth[w]), ("in_gravel", inside)):
+            t, curves[key] = time_bins(_finite_mean_rows(v[ok]), dt, bin_s)
         res["t"] = t.tolist()
         res[name] = {"phases": {p: ph[p].tolist() for p in PHASES},
                      "entry_s": [float(i * dt) if i >= 0 else None for i in ph["entry"]],
                      "exit_s": [float(i * dt) if i >= 0 else None for i in ph["exit"]],
                      "fraction_in": ph["fraction_in"].tolist(),
-                     "max_depth": np.nanmax(depth[w], axis=1).tolist(),
-                     "curves": {"stiffness": k_bins.tolist(), "depth": d_bins.tolist(),
-                                "in_gravel": in_bins.tolist()}}
+                     "max_depth": [float(np.max(d)) if g else None
+                                   for d, g in zip(depth[w], ok)],
+                     "n_failed": int((~ok).sum()),
+                     "curves": {k: v.tolist() for k, v in curves.items()}}
     return res
+
+
+def _finite_mean_rows(v: np.ndarray) -> np.ndarray:
+    """Mean over axis 0 of (R, T), NaN columns when R = 0."""
+    return np.mean(v, axis=0) if v.shape[0] else np.full(v.shape[1:], np.nan)
 
 
 def profile_summary(profiles: list[dict], n_boot: int, level: float, seed: int) -> dict:
     """Across the seeds of one s0: the stiffness per phase, initial and final, and the
-    per-seed change (mean over beds) with its bootstrap CI over seeds."""
+    per-seed change (final - initial on the same beds, then the mean over them) with its
+    bootstrap CI over seeds."""
     from dsrl_drake.evaluation.digging import PHASES
 
     out: dict[str, Any] = {"n_seeds": len(profiles), "seeds": [p["seed"] for p in profiles],
                            "note": "exploratory (item 4): not a registered test",
                            "phases": {}}
+
+    def per_bed(p, w, ph):
+        return np.asarray(p[w]["phases"][ph], float)
+
     for ph in PHASES:
-        ini = np.array([_finite_mean(np.asarray(p["initial"]["phases"][ph], float))
-                        for p in profiles])
-        fin = np.array([_finite_mean(np.asarray(p["final"]["phases"][ph], float))
-                        for p in profiles])
-        ch = fin - ini
+        ini = np.array([_finite_mean(per_bed(p, "initial", ph)) for p in profiles])
+        fin = np.array([_finite_mean(per_bed(p, "final", ph)) for p in profiles])
+        ch = np.array([_finite_mean(per_bed(p, "final", ph) - per_bed(p, "initial", ph))
+                       for p in profiles])               # paired: beds where both exist
         ok = np.isfinite(ch)
         out["phases"][ph] = {"initial": _finite_mean(ini), "final": _finite_mean(fin),
                              "per_seed_change": ch.tolist(),
+                             "n_seeds_with_both": int(ok.sum()),
                              "change_ci": list(_ci1(ch[ok], n_boot, level, seed))}
     for w in ("initial", "final"):
         ent = [e for p in profiles for e in p[w]["entry_s"] if e is not None]

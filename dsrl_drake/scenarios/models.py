@@ -46,6 +46,7 @@ __all__ = [
     "NOMINAL_Q",
     "NOMINAL_TCP",
     "PACKAGE_NAME",
+    "SHOVEL_BLADE_BOTTOM",
     "SHOVEL_BLADE_INNER",
     "IiwaShovel",
     "add_package_paths",
@@ -75,6 +76,12 @@ NOMINAL_TCP: tuple[float, float, float] = (0.6, 0.15, 0.0)
 
 #: Shovel blade inner length (along the blade), width, wall height (m).
 SHOVEL_BLADE_INNER: tuple[float, float, float] = (0.16, 0.14, 0.04)
+#: The bottom face of the blade floor in the TCP frame, heel to tip, 9 points ``(a, b)``
+#: (m): ``a`` along the blade (the TCP sits 0.088 m from the heel, 0.08 m from the tip
+#: ``shovel_tip``), ``b = -0.01`` the floor plate's thickness below the TCP
+#: (``models/shovel.sdf``: floor box 0.168 x 0.01 m centred 0.005 m below the TCP).
+SHOVEL_BLADE_BOTTOM: tuple[tuple[float, float], ...] = tuple(
+    (float(a), -0.01) for a in np.linspace(-0.088, 0.08, 9))
 #: Gravel box inner length (world x), width (world y), wall height (m).
 GRAVEL_BOX_INNER: tuple[float, float, float] = (0.50, 0.30, 0.20)
 #: World position of the gravel box frame (centre of the inner floor).

@@ -13,8 +13,9 @@ and the learning runs' histories in its directory, and writes
   common bed, so the curves move with the bed as well as with theta);
 - ``fig16_stiffness_profile.png`` (item 4): per s0, the applied stiffness over the
   episode, initial and learned, mean over the seeds' evaluation-bed means with a 95 %
-  band, the share of rollouts with the shovel tip below the bed's initial surface
-  shaded behind; below it the tip's depth in the gravel.
+  band (the band only with 2 seeds or more), the share of rollouts with the blade
+  below the bed's initial surface shaded behind; below it the blade's depth in the
+  gravel (its deepest bottom point; the y axis clipped to the scoop's few cm).
 """
 
 from __future__ import annotations
@@ -165,22 +166,23 @@ def _draw_profiles(plt: Any, profiles: dict[str, list[dict]], path: Path) -> Pat
             axd.fill_between(t, dlo, dhi, color=colour, alpha=0.2)
         share = ax.twinx()
         share.fill_between(t, 0, 100 * inside, step="mid", color="C9", alpha=0.3, lw=0,
-                           label="tip in the gravel, learned (% of rollouts)")
+                           label="blade in the gravel, learned (% of rollouts)")
         share.step(t, 100 * inside0, where="mid", color="C9", lw=0.9, ls=":",
-                   label="tip in the gravel, initial")
-        share.set(ylim=(0, 100 / 0.45), ylabel="rollouts with the tip in the gravel (%)")
+                   label="blade in the gravel, initial")
+        share.set(ylim=(0, 100 / 0.45), ylabel="rollouts with the blade in the gravel (%)")
         share.set_yticks([0, 25, 50, 75, 100])
         ax.set_zorder(share.get_zorder() + 1)
         ax.patch.set_visible(False)
         ax.set(ylim=(0, top * 1.1), ylabel="applied stiffness (N/m)",
-               title=f"s0 = {s0} N/m ({len(ps)} seed{'s' if len(ps) > 1 else ''}: "
-                     f"mean and 95 % CI)")
+               title=f"s0 = {s0} N/m ({len(ps)} seeds: mean, 95 % CI over seeds)"
+               if len(ps) > 1 else f"s0 = {s0} N/m (1 seed: mean over its beds)")
         h1, l1 = ax.get_legend_handles_labels()
         h2, l2 = share.get_legend_handles_labels()
         ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left", frameon=False)
         axd.axhline(0, color="k", lw=0.6)
-        axd.set(xlabel="time (s)", ylabel="tip depth below the\nbed surface (cm)")
-    fig.suptitle("Stiffness along the scoop and where the tip is in the gravel "
+        axd.set(xlabel="time (s)", ylabel="blade depth below the\nbed surface (cm)",
+                ylim=(-6.0, 5.0))
+    fig.suptitle("Stiffness along the scoop and where the blade is in the gravel "
                  "(evaluation beds)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -741,8 +741,11 @@ class Pi2Learner:
         initial variances (``sampler.variances[P:]``, the homogeneous rule of Rey Eq.
         (14)-(18) for a recruited kernel): ``C' = diag(C, v_new / sigma^2)`` so that
         their exploration ``sigma^2 C'`` is ``v_new``, uncorrelated with the old ones;
-        CMA-ES's evolution paths get zeros there and its learning rates are those of
-        the new dimension. ``control_matrix`` / ``basis_activation``: those of the new
+        CMA-ES's evolution paths get zeros there (so ``|p_s|`` is short against
+        ``E|N(0, I)|`` of the new dimension for a few updates and the step size shrinks
+        a little meanwhile) and its learning rates are those of the new dimension.
+        ``R`` and ``bounds`` must be scalars (per-parameter ones are refused); stable
+        (SEDS) samplers are refused. ``control_matrix`` / ``basis_activation``: those of the new
         policy (``Pi2Learner.from_policy`` of it gives them).
 
         Parameters
@@ -761,9 +764,27 @@ class Pi2Learner:
         if added.size == 0:
             raise ValueError("added_theta is empty: nothing to extend")
         P, n_new = self.n_params, self.n_params + added.size
-        if getattr(sampler, "n_params", n_new) != n_new:
-            raise ValueError(f"the sampler explores {sampler.n_params} parameters; the "
+        n_s = getattr(sampler, "n_params", None)
+        if n_s is None:
+            raise ValueError(f"extended: the sampler ({type(sampler).__name__}) does not say "
+                             f"how many parameters it explores (n_params)")
+        if n_s != n_new:
+            raise ValueError(f"the sampler explores {n_s} parameters; the "
                              f"extended theta has {n_new} ({P} + {added.size})")
+        if getattr(sampler, "requires_convex_update", False):
+            raise ValueError("extended: stable (SEDS) sampling cannot take recruited "
+                             "parameters (a linearised kernel is not of SEDS form)")
+        old_var = getattr(self.sampler, "variances", None)
+        new_var = getattr(sampler, "variances", None)
+        if old_var is not None and new_var is not None and \
+                not np.array_equal(np.asarray(new_var)[:P], np.asarray(old_var)):
+            raise ValueError("the extended sampler changes the exploration of the old "
+                             "parameters: its first P variances must be the learner's")
+        b = self.config.bounds
+        for name, v in (("R", [self.config.R]), ("bounds", [] if b is None else list(b))):
+            if any(x is not None and np.size(x) > 1 for x in v):
+                raise ValueError(f"extended: pi2.{name} is given per parameter ({P} of them); "
+                                 f"give it as a scalar to extend theta")
         obj = type(self)(np.concatenate([self._theta0, added]), sampler, self.config,
                          control_matrix=control_matrix, basis_activation=basis_activation)
         obj._theta = np.concatenate([self._theta, added])
@@ -773,9 +794,10 @@ class Pi2Learner:
         if self._adaptive:
             old = self._free
             if not np.array_equal(obj._free[:old.size], old) or \
-                    not np.allclose(obj._var0[:old.size], self._var0, rtol=1e-12, atol=0):
+                    not np.array_equal(obj._var0[:old.size], self._var0):
                 raise ValueError("the extended sampler changes the exploration of the old "
-                                 "parameters: its first P variances must be the learner's")
+                                 "parameters: its first P variances (and tied mask) must be "
+                                 "the learner's")
             new_var = obj._var0[old.size:]
             c = self._cov
             n_f = obj._free.size

@@ -99,16 +99,23 @@ class Bed:
         ``free`` pebbles: 7 positions per body, the translation last.
         """
         q = np.asarray(self.q, dtype=float)
+        per = {"planar": 3, "free": 7}.get(self.joint)
+        if per is None:
+            raise ValueError(f"bed {self.name!r}: unknown pebble joint {self.joint!r}")
+        if q.shape != (per * self.count,):
+            raise ValueError(f"bed {self.name!r}: q has shape {q.shape}, {self.count} "
+                             f"{self.joint} pebbles need ({per * self.count},)")
+        if cfg is not None:
+            cfg = as_digging_config(cfg)
+            self.check(cfg)
         if self.joint == "planar":
             if cfg is None:
                 raise ValueError("planar pebbles need the scene config (their planes' y)")
-            planes = np.asarray(as_digging_config(cfg).gravel.planes, dtype=float)
+            planes = np.asarray(cfg.gravel.planes, dtype=float)
             xyz = q.reshape(self.count, 3)
             y = planes[np.arange(self.count) % planes.size]
             return np.column_stack([xyz[:, 0], y, xyz[:, 1]])
-        if self.joint == "free":
-            return q.reshape(self.count, 7)[:, 4:].copy()
-        raise ValueError(f"bed {self.name!r}: unknown pebble joint {self.joint!r}")
+        return q.reshape(self.count, 7)[:, 4:].copy()
 
     def digest(self) -> str:
         """Short hash of the state (to tell beds apart in logs)."""
@@ -139,8 +146,8 @@ def bed_surface(centres: np.ndarray, radii, bin_width: float | None = None) -> f
 
     The box length is cut into bins of ``bin_width`` (default 2 mean radii); the
     surface of a bin is its highest pebble top ``z + r``; the mean over the bins
-    (empty bins count 0) is returned (:func:`~dsrl_drake.evaluation.digging.
-    surface_profile` over the gravel box).
+    (empty bins count 0) is returned
+    (:func:`~dsrl_drake.evaluation.digging.surface_profile` over the gravel box).
     """
     return float(np.mean(_box_profile(centres, radii, bin_width)[1]))
 
@@ -156,8 +163,9 @@ def bed_surface_profile(bed: Bed, cfg: DiggingConfig | None = None,
     """The surface of ``bed`` along the gravel box, in world heights (no plant built).
 
     Returns ``{"edges": (n_bins + 1,) x (m), "heights": (n_bins,) world z of the surface
-    (m), "floor_z": box floor (m)}`` (:func:`~dsrl_drake.evaluation.digging.
-    surface_profile`; the pebble centres from :meth:`Bed.centres`).
+    (m), "floor_z": box floor (m)}``
+    (:func:`~dsrl_drake.evaluation.digging.surface_profile`; the pebble centres from
+    :meth:`Bed.centres`).
     """
     edges, tops = _box_profile(bed.centres(cfg), bed.radii, bin_width)
     floor = float(GRAVEL_BOX_POSITION[2])
