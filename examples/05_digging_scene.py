@@ -11,10 +11,10 @@
 # # Tutorial 5: the digging scene
 #
 # Rey Sec. 6: a KUKA iiwa scoops gravel with a shovel. The policy is a GMR of the
-# teacher's demonstrations with inputs [x1, x2] (the shovel tip in the vertical
-# task plane), outputs the velocity, the pitch rate omega and a stiffness s
-# (Rey Eq. (36)); the reference integrator gives [x1, x2, phi]^ref (Eq. (37)-(38));
-# `CartesianImpedanceController` (tutorial 4) drives the arm; the shovel hangs on a
+# teacher's demonstrations with inputs [x1, x2] (the shovel's TCP, the centre of its
+# blade floor, in the vertical task plane), outputs the velocity, the pitch rate omega
+# and a stiffness s (Rey Eq. (36)); the reference integrator gives [x1, x2, phi]^ref
+# (Eq. (37)-(38)); `CartesianImpedanceController` (tutorial 4) drives the arm; the shovel hangs on a
 # weld whose reaction force is the F/T sensor that weighs the payload. The cost of
 # an episode is Rey Eq. (35): the gravel term W_target - W (W the collected
 # payload weight, see `ERRATA.md`), the distance to the goal, the interaction
@@ -40,20 +40,26 @@ import json
 import os
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 from pydrake.geometry import Rgba, Sphere
 from pydrake.math import RigidTransform
 
+from dsrl_drake.evaluation import blade_points, deepest, phase_means
 from dsrl_drake.learning import payload_weight
+from dsrl_drake.policies import GmrPolicy
+from dsrl_drake.resources import resource_path
 from dsrl_drake.scenarios.digging import (
     DEFAULT_CONFIG_PATH,
     SMOKE_CONFIG_PATH,
     DiggingBackend,
+    bed_surface_profile,
     initial_policy,
     load_beds,
     load_digging_config,
     settle_bed,
 )
+from dsrl_drake.scenarios.models import SHOVEL_BLADE_BOTTOM
 from dsrl_drake.viz import (
     add_polyline,
     record_html,
@@ -62,6 +68,9 @@ from dsrl_drake.viz import (
     start_meshcat,
     static_html_summary,
 )
+
+matplotlib.use("Agg")  # figures are written as PNG files
+import matplotlib.pyplot as plt  # noqa: E402
 
 QUICK = os.environ.get("DSRL_TUTORIAL_QUICK", "") not in ("", "0")
 OUT = Path(os.environ.get("DSRL_TUTORIAL_OUT", "runs/tutorials")) / "05_digging_scene"
@@ -118,7 +127,7 @@ print(f"bed {bed.name!r}: {bed.count} pebbles, surface {1e3 * bed.surface:.1f} m
 #
 # `decorate` adds what the replay does not show by itself, in the task plane
 # (projected onto the front face of the gravel box): **blue** the reference path
-# [x1, x2]^ref, **red** the measured path of the shovel tip, **green** the goal, and
+# [x1, x2]^ref, **red** the measured path of the TCP, **green** the goal, and
 # two markers moving along both paths.
 
 # %%
@@ -130,12 +139,12 @@ run = {}
 
 
 def build(mc):
-    run["backend"] = DiggingBackend(policy, cfg, [bed], meshcat=mc)
+    run["backend"] = DiggingBackend(run["policy"], cfg, [bed], meshcat=mc)
     return run["backend"]
 
 
 def simulate(backend):
-    run["batch"] = backend.run(policy.theta[None])
+    run["batch"] = backend.run(run["policy"].theta[None])
     return run["batch"]
 
 
@@ -156,6 +165,7 @@ def decorate(mc, batch, fps):
                       fps=fps, z=FRONT_Y, plane="xz")
 
 
+run["policy"] = policy
 html_path = record_html(build, simulate, OUT / "digging_episode.html", meshcat=meshcat,
                         decorate=decorate, view=set_perspective_view)
 batch, backend = run["batch"], run["backend"]
@@ -194,8 +204,87 @@ summary = {"scene": cfg.name, "bed": bed.name, "payload_N": payload,
 (OUT / "digging_episode.json").write_text(json.dumps(summary, indent=2))
 print("wrote", OUT / "digging_episode.json")
 
+# %% [markdown]
+# ## A learned policy: what PI² changed
+#
+# The pre-registered study of Rey Sec. 6 (`experiments/fig16_17_digging.py`, README
+# "Digging") refines the trajectory *and* the stiffness of this policy with PI^BB
+# (ten updates of eight rollouts from s0 = 150 N/m). One learned policy ships with
+# the package, `data/digging/learned_s0_150_seed0.npz`: the final policy of the run
+# directory `results/fig16_17_digging/runs/s0_150_seed0` of a checkout (the same
+# file; from a checkout, `RunDir.open(that).policy("final")` loads it, `dsrl dig
+# --run that` runs it live in Meshcat and `dsrl replay that` records it). We record
+# its episode on the same bed as above, `digging_episode_learned.html`.
+#
+# The stiffness is an output of the GMR, so it is a *field* over the task plane,
+# Rey Eq. (36): `policy.predict(x)["stiffness"]` at `x = [x1, x2] - goal`. Below, the
+# learned field next to the demonstrated one, with the bed's surface
+# (`bed_surface_profile`: each bin's highest pebble top) and the TCP paths of one
+# episode of each policy on the same bed. Where the blade is below the surface it
+# pushes gravel: `blade_points` puts the bottom face of the blade floor
+# (`SHOVEL_BLADE_BOTTOM`, heel to tip, in the TCP frame) in the task plane from the
+# logged pose [x1, x2, phi], `deepest` gives its depth below the surface, and
+# `phase_means` the stiffness before the blade enters the gravel, from entry to exit,
+# and after (the study's `profile` stage does it over every seed and bed). With
+# `DSRL_TUTORIAL_QUICK=1` this runs on the smoke scene: its 1 s episode ends before
+# the scoop, and the "demonstrated" field is the smoke scene's fit at s0 = 150 N/m.
+
+# %%
+learned = GmrPolicy.load(resource_path("data", "digging", "learned_s0_150_seed0.npz"))
+demonstrated = initial_policy(cfg, 150.0)
+run["policy"] = learned                 # the same recording, with the learned policy
+learned_html = record_html(build, simulate, OUT / "digging_episode_learned.html",
+                           meshcat=meshcat, decorate=decorate, view=set_perspective_view)
+learned_batch, learned_backend = run["batch"], run["backend"]
+assert not learned_batch.failed[0], learned_backend.last_reasons
+print("wrote", learned_html)
+demo_batch = batch if s0 == 150.0 else \
+    DiggingBackend(demonstrated, cfg, [bed]).run(demonstrated.theta[None])
+
+goal = np.asarray(cfg.episode.goal, float)
+x1, x2 = np.meshgrid(np.linspace(0.40, 0.90, 101), np.linspace(0.0, 0.30, 61))
+grid = np.stack([x1, x2], axis=-1) - goal[:2]
+fields = {name: p.predict(grid)["stiffness"][..., 0]
+          for name, p in (("demonstrated policy (s0 = 150 N/m)", demonstrated),
+                          ("learned policy (PI^BB, 10 updates)", learned))}
+surface = bed_surface_profile(bed, cfg)
+fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True, constrained_layout=True)
+vmax = max(float(np.max(f)) for f in fields.values())
+profiles = {}
+for ax, (name, field), b in zip(axes, fields.items(), (demo_batch, learned_batch)):
+    im = ax.pcolormesh(x1, x2, field, vmin=0, vmax=vmax, cmap="viridis", shading="auto")
+    ax.stairs(surface["heights"], surface["edges"], color="w", lw=1.5,
+              label="bed surface (start)")
+    pose = b.x[0, 0, :-1] + goal                      # [x1, x2, phi] at steps 0..n-1
+    ax.plot(pose[:, 0], pose[:, 1], color="C3", lw=1.5, label="TCP path")
+    ax.plot(*goal[:2], "o", color="C2", label="goal")
+    ax.set(title=f"stiffness field: {name}", xlabel="x1 (m)", aspect="equal")
+    floor = surface["floor_z"]
+    depth = deepest(blade_points(pose, SHOVEL_BLADE_BOTTOM), surface["edges"],
+                    surface["heights"] - floor, floor_z=floor)
+    profiles[name] = phase_means(b.stiffness[0, 0, :, 0][None], depth[None])
+axes[0].set_ylabel("x2 (m)")
+axes[0].legend(fontsize=7, loc="upper left")
+fig.colorbar(im, ax=axes, label="stiffness output s(x) (N/m)")
+fig.savefig(OUT / "stiffness_field.png", dpi=110)
+plt.close(fig)
+print("wrote", OUT / "stiffness_field.png")
+for name, ph in profiles.items():
+    print(f"{name}: stiffness before the gravel {ph['approach'][0]:.0f} N/m, from entry to "
+          f"exit {ph['in_gravel'][0]:.0f} N/m (blade in the gravel "
+          f"{100 * ph['fraction_in'][0]:.0f} % of the episode)")
+learned_payload = float(payload_weight(learned_batch.extras["wrench"],
+                                       learned_batch.extras["empty_weight"],
+                                       cfg.payload_window_steps)[0, 0])
+learned_total = float(sum(v[0] for v in learned_backend.task.cost(learned_batch)
+                          .totals().values()))
+print(f"learned policy on this bed: payload {learned_payload:.3f} N, total cost "
+      f"{learned_total:.3f}")
+
 # The key numbers (the test suite checks them):
 print(f"payload_N = {payload:.6g}")
 print(f"target_payload_N = {cfg.target_payload:.6g}")
 print(f"total_cost = {total:.6g}")
 print(f"n_frames = {page['n_frames']}")
+print(f"learned_total_cost = {learned_total:.6g}")
+print(f"learned_mean_stiffness = {float(learned_batch.stiffness[0, 0].mean()):.6g}")

@@ -31,6 +31,7 @@ from _cli import CONFIGS
 
 from dsrl_drake.core.config import ConfigError, load_yaml
 from dsrl_drake.runs.digging_study import STAGES, Budget, DiggingStudy, load_preregistration
+from dsrl_drake.runs.rundir import RunLockedError
 
 EXPERIMENTS = Path(__file__).resolve().parent
 REGISTRATION = EXPERIMENTS / "preregistration" / "fig16_17_digging.yaml"
@@ -78,6 +79,9 @@ def main(argv: list[str] | None = None) -> dict | None:
     ap.add_argument("--ray-address", default=None, help="Ray cluster (default: local)")
     ap.add_argument("--smoke", action="store_true",
                     help="the study scaled down to the smoke scene (tests)")
+    ap.add_argument("--force", action="store_true",
+                    help="take over a study lock left by a process on another host "
+                         "(default: refuse)")
     args = ap.parse_args(argv)
     try:
         reg, sha = load_preregistration(args.registration)
@@ -103,8 +107,8 @@ def main(argv: list[str] | None = None) -> dict | None:
                              budget=Budget(None if args.budget_minutes is None
                                            else 60.0 * args.budget_minutes),
                              overrides=overrides)
-        summary = study.run(stages)
-    except (ConfigError, ValueError, FileNotFoundError) as e:
+        summary = study.run(stages, force=args.force)
+    except (ConfigError, ValueError, FileNotFoundError, RunLockedError) as e:
         print(f"fig16_17_digging: {e}", file=sys.stderr)
         raise SystemExit(2) from None
     if summary is not None:
