@@ -62,6 +62,24 @@ def _smoke(reg: dict, out: Path) -> tuple[dict, str, dict, dict]:
     return reg, sha, scene, {"n_updates": 2, "pi2.n_rollouts": 2}
 
 
+def _write_readme(out: Path) -> None:
+    from dsrl_drake.runs.digging_claims import claims_markdown, replace_block
+
+    path = out / "summary.json"
+    if not path.is_file():
+        print(f"fig16_17_digging: no {path} (run the study first)", file=sys.stderr)
+        raise SystemExit(2)
+    block = claims_markdown(json.loads(path.read_text()))
+    readme = ROOT / "README.md"
+    try:
+        readme.write_text(replace_block(readme.read_text(), block))
+    except ValueError as e:
+        print(f"fig16_17_digging: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print(block, end="")
+    return None
+
+
 def main(argv: list[str] | None = None) -> dict | None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=None,
@@ -79,10 +97,17 @@ def main(argv: list[str] | None = None) -> dict | None:
     ap.add_argument("--ray-address", default=None, help="Ray cluster (default: local)")
     ap.add_argument("--smoke", action="store_true",
                     help="the study scaled down to the smoke scene (tests)")
+    ap.add_argument("--readme", action="store_true",
+                    help="write the claims table of the study's summary.json into the "
+                         "README (between its digging markers) and print it; computes "
+                         "nothing")
     ap.add_argument("--force", action="store_true",
                     help="take over a study lock left by a process on another host "
                          "(default: refuse)")
     args = ap.parse_args(argv)
+    if args.readme:
+        return _write_readme(Path(args.out) if args.out else
+                             ROOT / "results" / "fig16_17_digging")
     try:
         reg, sha = load_preregistration(args.registration)
         out = Path(args.out) if args.out else Path("runs/fig16_17_digging_smoke") \

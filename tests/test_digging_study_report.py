@@ -211,3 +211,41 @@ def test_one_study_process_per_directory(tmp_path):
     assert not (study.out / "summary.json").exists()
     assert study.run(("report",))["sweep"]          # unlocked again: it runs
     assert not (study.out / "lock.json").exists()
+
+
+def test_claims_table_of_a_planted_study(tmp_path):
+    """The README table says what the statistics say: rows per registered test, seeds,
+    the Holm-adjusted p and the verdict; an interim study says pending."""
+    from dsrl_drake.runs.digging_claims import claims_markdown
+
+    sweep, finals = _planted()
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    md = claims_markdown(study_report(_study(tmp_path / "a", sweep, finals)))
+    lines = md.splitlines()
+    row = next(r for r in lines if r.startswith("| from s0 = 100 N/m the final policy"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    # 1/256 = 0.00390625 -> "0.00391"; Holm over 4 claims: 4/256 = 0.015625 -> "0.0156"
+    assert cells[1] == "8 of 8" and cells[3] == "0.00391 (0.0156)" and cells[4] == "yes"
+    iut = next(r for r in lines if "beats every constant" in r and "100 N/m" in r)
+    assert "binding constant s = 300 N/m" in iut and iut.endswith("| yes |")
+    assert any(r.startswith("| Fig. 17: the constant-stiffness sweep") and
+               "s = 300 N/m" in r for r in lines)
+    assert any(r.startswith("| Fig. 17: the sweep, mean over all beds") and
+               "100: 5, 200: 3, 300: 2" in r for r in lines)
+    interim = {k: v for k, v in finals.items() if k[1] < 5}
+    md = claims_markdown(study_report(_study(tmp_path / "b", sweep, interim)))
+    row = next(r for r in md.splitlines() if r.startswith("| from s0 = 100 N/m the final"))
+    assert "| 5 of 8 |" in row and "| pending (CI alone: " in row
+
+
+def test_readme_shows_the_committed_study():
+    """The README's digging block is the committed summary, rendered."""
+    from pathlib import Path
+
+    from dsrl_drake.runs.digging_claims import claims_markdown, readme_block
+
+    root = Path(__file__).resolve().parent.parent
+    summary = json.loads((root / "results" / "fig16_17_digging" / "summary.json").read_text())
+    assert readme_block((root / "README.md").read_text()) == claims_markdown(summary), \
+        "run `python experiments/fig16_17_digging.py --readme`"

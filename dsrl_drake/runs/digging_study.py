@@ -986,7 +986,7 @@ def study_report(study: DiggingStudy) -> dict:
     return summary
 
 
-_QUANTITY = {"force": "force cost term (Rey Eq. (35)), not the force in N",
+_QUANTITY = {"force": "force cost term of Rey Eq. (35) (not the force in N)",
              "mean_stiffness": "mean stiffness along the rollout (N/m)",
              "payload": "payload (N)"}
 
