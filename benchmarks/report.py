@@ -20,6 +20,7 @@ if __package__ in (None, ""):  # run as a script: the repository on sys.path
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.harness import ROOT, validate  # noqa: E402
+from dsrl_drake.core.io import marked_span  # noqa: E402
 
 __all__ = ["END", "PART_ORDER", "START", "readme_block", "render"]
 
@@ -122,10 +123,8 @@ def render(data: Mapping[str, Any]) -> str:
 
 def readme_block(text: str) -> str | None:
     """The block of ``text`` from START to END (markers included), or None."""
-    i, j = text.find(START), text.find(END)
-    if i < 0 or j < i:
-        return None
-    return text[i: j + len(END)]
+    span = marked_span(text, START, END)
+    return None if span is None else text[span[0]:span[1]]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,6 +17,7 @@ from dsrl_drake.core.io import (
     atomic_open,
     jsonable,
     load_npz,
+    marked_span,
     write_bytes,
     write_csv,
     write_json,
@@ -28,6 +29,6 @@ from dsrl_drake.core.lazy import check_import_path, import_object, lazy_exports
 
 __all__ = ["ConfigError", "TaggedUnion", "as_float_array", "as_generator", "atomic_open",
            "check_import_path", "check_int", "check_positive", "dump_yaml", "from_dict",
-           "import_object", "jsonable", "lazy_exports",
+           "import_object", "jsonable", "lazy_exports", "marked_span",
            "load_npz", "load_yaml", "parse_yaml", "to_dict", "write_bytes", "write_csv",
            "write_json", "write_npz", "write_text", "write_with"]

@@ -190,3 +190,11 @@ def write_with(path: str | os.PathLike, writer: Callable[[Path], Any]) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def marked_span(text: str, begin: str, end: str) -> tuple[int, int] | None:
+    """``(i, j)``: ``text[i:j]`` runs from the start of marker ``begin`` to the end of the
+    first ``end`` after it (a generated block in a README), or None without both."""
+    i = text.find(begin)
+    j = -1 if i < 0 else text.find(end, i + len(begin))
+    return None if j < 0 else (i, j + len(end))

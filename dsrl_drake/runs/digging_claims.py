@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from dsrl_drake.core.io import marked_span
+
 __all__ = ["BEGIN", "END", "claims_markdown", "readme_block", "replace_block"]
 
 BEGIN = "<!-- digging:begin -->"
@@ -150,16 +152,19 @@ def claims_markdown(summary: dict[str, Any]) -> str:
 def replace_block(text: str, block: str) -> str:
     """``text`` with the part between :data:`BEGIN` and :data:`END` replaced by ``block``
     (``ValueError`` if the markers are missing)."""
-    i, j = text.find(BEGIN), text.find(END)
-    if i < 0 or j < i:
-        raise ValueError(f"the README has no {BEGIN} ... {END} block")
-    return text[:i + len(BEGIN)] + "\n" + block + text[j:]
+    i, j = _span(text)
+    return text[:i] + BEGIN + "\n" + block + END + text[j:]
 
 
 def readme_block(text: str) -> str:
     """The part of ``text`` between :data:`BEGIN` and :data:`END` (without the newline
     after :data:`BEGIN`)."""
-    i, j = text.find(BEGIN), text.find(END)
-    if i < 0 or j < i:
+    i, j = _span(text)
+    return text[i + len(BEGIN) + 1:j - len(END)]
+
+
+def _span(text: str) -> tuple[int, int]:
+    span = marked_span(text, BEGIN, END)
+    if span is None:
         raise ValueError(f"the README has no {BEGIN} ... {END} block")
-    return text[i + len(BEGIN) + 1:j]
+    return span
