@@ -39,3 +39,15 @@ def test_fig6_8_min_path_length_matches_config():
     L = min_path_length(cfg["scenario"]["starts"][0], [0.0, 0.0], walls)
     term = next(t for t in cfg["task"]["terms"] if t["type"] == "path_length")
     assert term["min_length"] == pytest.approx(L, abs=1e-4)
+
+
+def test_digging_seds_check_smoke(tmp_path):
+    """Item 5's check runs (a short SEDS fit) and reports the numbers it rests on."""
+    s = load("digging_seds").main(["--out", str(tmp_path), "--max-iter", "30"])
+    assert (tmp_path / "digging_seds.png").is_file()
+    assert s["seds_conditions_hold"] is True
+    # the shipped demonstrations first move away from the goal (the slice-in)
+    assert min(s["demo_distance_to_goal"]["rise_m"]) > 0.005
+    for fit in s["fits"].values():
+        assert 0 < fit["velocity_rmse_m_s"] < 0.05
+    assert s["fits"]["em"]["rollout_lowest_x2_m"] < s["bed_surface_minus_goal_x2_m"]

@@ -260,3 +260,71 @@ def test_result_is_a_frozen_dataclass(fit):
         fit.A = None
     np.testing.assert_allclose(fit.responsibilities(fit.goal).sum(), 1.0)
     np.testing.assert_allclose(fit.velocity(fit.goal), 0.0, atol=1e-12)
+
+
+def _scoop_demos():
+    """3-D demonstrations (x1, x2, phi) moving straight to the goal, phi turning."""
+    from dsrl_drake.demos.demonstrations import Demonstrations
+
+    t = np.linspace(0, 1, 60)
+    pos, vel = [], []
+    for k, start in enumerate(([-0.3, -0.1], [-0.25, -0.15], [-0.3, -0.05])):
+        s = np.asarray(start)
+        e = np.exp(-8 * t)[:, None]
+        p = np.concatenate([s * e, (0.4 * (1 - t) + 0.05 * k)[:, None]], axis=1)
+        v = np.concatenate([-8 * s * e, np.full((60, 1), -0.4)], axis=1)
+        pos.append(p)
+        vel.append(v)
+    return Demonstrations(positions=np.array(pos), velocities=np.array(vel),
+                          times=np.tile(t, (3, 1)))
+
+
+def test_regress_outputs_is_the_weighted_regression_and_keeps_the_field():
+    """New output blocks on a SEDS policy: their GMR prediction is sum_k h_k (B_k x + c_k)
+    with (B_k, c_k) the h_k-weighted least squares (solved here by hand); the velocity
+    block, the priors and the SEDS conditions are unchanged."""
+    from dsrl_drake.policies.seds import regress_outputs
+
+    demos = _scoop_demos()
+    base = fit_seds_demos(
+        type(demos)(positions=demos.positions[..., :2], velocities=demos.velocities[..., :2],
+                    times=demos.times), 2, seed=0, max_iter=50)
+    x = demos.positions[..., :2].reshape(-1, 2) - demos.goal[:2]
+    y = np.stack([demos.velocities[..., 2].reshape(-1), 5.0 + x[:, 0]], axis=1)
+    pol = regress_outputs(base, x, y, [("omega", 1), ("stiffness", 1)])
+    assert [b for b, _ in pol.blocks] == ["velocity", "omega", "stiffness"]
+    xq = np.random.default_rng(0).uniform(-0.3, 0.05, size=(50, 2))
+    np.testing.assert_allclose(pol(xq)[:, :2], base(xq), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(pol.responsibilities(xq), base.responsibilities(xq),
+                               rtol=0, atol=1e-12)
+    h = base.responsibilities(x)
+    X1 = np.column_stack([x, np.ones(len(x))])
+    want = np.zeros((len(xq), 2))
+    hq = base.responsibilities(xq)
+    for k in range(2):
+        W = h[:, k]
+        beta = np.linalg.lstsq(X1 * np.sqrt(W)[:, None], y * np.sqrt(W)[:, None],
+                               rcond=None)[0]
+        want += hq[:, k:k + 1] * (np.column_stack([xq, np.ones(len(xq))]) @ beta)
+    np.testing.assert_allclose(pol(xq)[:, 2:], want, rtol=1e-6, atol=1e-8)
+    # stiffness = 5 + x1 is linear: every component reproduces it
+    np.testing.assert_allclose(pol(xq)[:, 3], 5.0 + xq[:, 0], atol=1e-6)
+    vel = pol.block_slices["velocity"]
+    assert check_seds_conditions(pol.A[:, vel, :], pol.b[:, vel])
+    with pytest.raises(ValueError, match="do not add up"):
+        regress_outputs(base, x, y, [("omega", 1)])
+
+
+def test_fit_seds_demos_with_integrated_extra_and_stiffness():
+    demos = _scoop_demos()
+    pol = fit_seds_demos(demos, 2, seed=0, max_iter=50, n_in=2, extra_names=["omega"],
+                         default_stiffness=150.0)
+    assert pol.n_in == 2 and dict(pol.blocks) == {"velocity": 2, "omega": 1, "stiffness": 1}
+    x = demos.positions[..., :2].reshape(-1, 2) - demos.goal[:2]
+    out = pol(x)
+    np.testing.assert_allclose(out[:, 3], 150.0, atol=1e-6)         # the uniform s0
+    np.testing.assert_allclose(out[:, 2], -0.4, atol=1e-6)           # the constant rate
+    vel = pol.block_slices["velocity"]
+    assert check_seds_conditions(pol.A[:, vel, :], pol.b[:, vel])
+    with pytest.raises(ValueError, match="extra_names"):
+        fit_seds_demos(demos, 2, seed=0, max_iter=5, n_in=2)

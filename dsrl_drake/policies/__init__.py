@@ -23,7 +23,8 @@ _EXPORTS: dict[str, str] = {
                      "unpack_theta"), "gmm"),
     **dict.fromkeys(("PARAMETERIZATIONS", "GmrPolicy", "rollout"), "gmr"),
     **dict.fromkeys(("OBJECTIVES", "SedsResult", "check_seds_conditions", "fit_seds",
-                     "fit_seds_demos", "gmm_to_seds_A", "sym_max_eigenvalues"), "seds"),
+                     "fit_seds_demos", "gmm_to_seds_A", "regress_outputs",
+                     "sym_max_eigenvalues"), "seds"),
     **dict.fromkeys(("RecruitInfo", "propose_center", "push_coverage", "recruit"), "recruit"),
     "random_gmr_policy": "synthetic",
 }

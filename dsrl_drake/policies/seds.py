@@ -52,6 +52,7 @@ __all__ = [
     "fit_seds",
     "fit_seds_demos",
     "gmm_to_seds_A",
+    "regress_outputs",
     "sym_max_eigenvalues",
 ]
 
@@ -500,7 +501,9 @@ def fit_seds(
               "restart_values": [float(to_orig(v)) for v in values]})
 
 
-def fit_seds_demos(demos, n_components: int, *, seed, objective: str = "mse", **kwargs):
+def fit_seds_demos(demos, n_components: int, *, seed, objective: str = "mse",
+                   n_in: int | None = None, extra_names=(), default_stiffness=None,
+                   **kwargs):
     """Fit SEDS to :class:`~dsrl_drake.demos.demonstrations.Demonstrations`; a ``GmrPolicy``.
 
     The goal is ``demos.goal`` (mean final position); the policy's inputs are goal-centred
@@ -513,15 +516,26 @@ def fit_seds_demos(demos, n_components: int, *, seed, objective: str = "mse", **
     n_components : int
     seed : int, SeedSequence or Generator
     objective : {"mse", "likelihood"}
+    n_in : int, optional
+        Policy inputs (default: every position dimension). As in
+        :meth:`~dsrl_drake.policies.gmr.GmrPolicy.fit`, the other position dimensions
+        are integrated states whose rates become output blocks named ``extra_names``
+        (e.g. the digging pitch -> ``"omega"``). SEDS is fitted on the first ``n_in``
+        dimensions only (the stable field, Rey Sec. 3.2); the extra rates and the
+        stiffness are regressed on its Gaussians (:func:`regress_outputs`), which the
+        SEDS conditions do not concern.
+    extra_names : sequence of str
+    default_stiffness : float or array, optional
+        A uniform stiffness output (s0) when the demonstrations carry none.
     **kwargs
         Passed to :func:`fit_seds` (``max_iter``, ``margin``, ``init``, ...).
 
     Returns
     -------
     GmrPolicy
-        ``policy.A0`` equals the SEDS ``A_k`` and ``policy.b0`` is zero. To also keep the
-        :class:`SedsResult` (objective, iterations, timing), call :func:`fit_seds` and
-        :meth:`SedsResult.to_policy`.
+        ``policy.A0`` equals the SEDS ``A_k`` in its velocity rows and ``policy.b0`` is
+        zero there. To also keep the :class:`SedsResult` (objective, iterations,
+        timing), call :func:`fit_seds` and :meth:`SedsResult.to_policy`.
     """
     from dsrl_drake.demos.demonstrations import Demonstrations
 
@@ -529,6 +543,102 @@ def fit_seds_demos(demos, n_components: int, *, seed, objective: str = "mse", **
         raise TypeError(f"demos must be a Demonstrations, got {type(demos).__name__}")
     if "goal" in kwargs:
         raise TypeError("fit_seds_demos uses demos.goal; pass goal to fit_seds instead")
-    res = fit_seds(demos.positions, demos.velocities, n_components, objective=objective,
-                   seed=seed, goal=demos.goal, **kwargs)
-    return res.to_policy()
+    d = demos.dim
+    n_in = d if n_in is None else check_int("n_in", n_in, minimum=1)
+    if n_in > d:
+        raise ValueError(f"n_in = {n_in} exceeds the demonstrations' dimension {d}")
+    extra_names = tuple(extra_names)
+    if len(extra_names) != d - n_in:
+        raise ValueError(f"{d - n_in} extra integrated dimension(s) need as many "
+                         f"extra_names, got {extra_names}")
+    res = fit_seds(demos.positions[..., :n_in], demos.velocities[..., :n_in], n_components,
+                   objective=objective, seed=seed, goal=demos.goal[:n_in], **kwargs)
+    policy = res.to_policy()
+    x, xdot, s = demos.flat()
+    if s is not None and default_stiffness is not None:
+        raise ValueError("demos carry stiffness; do not also pass default_stiffness")
+    cols, blocks = [], []
+    for j, name in enumerate(extra_names):
+        cols.append(xdot[:, n_in + j:n_in + j + 1])
+        blocks.append((name, 1))
+    if s is None and default_stiffness is not None:
+        s0 = as_float_array("default_stiffness", default_stiffness, ndim=(0, 1))
+        if np.any(s0 <= 0):
+            raise ValueError(f"default_stiffness must be positive, got {s0}")
+        s = np.broadcast_to(np.atleast_1d(s0), (x.shape[0], np.atleast_1d(s0).size))
+    if s is not None:
+        cols.append(np.asarray(s, dtype=float))
+        blocks.append(("stiffness", cols[-1].shape[1]))
+    if not cols:
+        return policy
+    return regress_outputs(policy, x[:, :n_in] - demos.goal[:n_in],
+                           np.concatenate(cols, axis=1), blocks)
+
+
+def regress_outputs(policy, x, y, blocks, *, reg: float = 1e-9):
+    """``policy`` with output blocks appended, each regressed on its input Gaussians.
+
+    For every component k, the new outputs get the responsibility-weighted linear
+    regression ``y = B_k x + c_k`` (weights ``h_k(x)`` of the policy's own input
+    marginals, Rey Eq. (2)) and its weighted residual covariance ``R_k``; the joint
+    Gaussian is extended as the distribution of ``y = B_k x + c_k + e`` with ``e``
+    independent of the old variables, so the GMR prediction of the new block is
+    ``sum_k h_k(x) (B_k x + c_k)`` and the old blocks, the priors and the input
+    Gaussians are unchanged (the SEDS conditions of a velocity block still hold).
+
+    Parameters
+    ----------
+    policy : GmrPolicy
+    x : array (N, n_in)
+        Inputs in the policy's (goal-centred) frame.
+    y : array (N, m)
+        The new outputs.
+    blocks : sequence of (name, size)
+        Names and sizes of the new blocks, sizes summing to m.
+    reg : float
+        Ridge added to the weighted normal equations and to ``R_k``, relative to the
+        data's scale.
+
+    Returns
+    -------
+    GmrPolicy
+        Same parameterization and goal; theta0 for the new kernel entries.
+    """
+    from dsrl_drake.policies.gmr import GmrPolicy
+
+    n = policy.n_in
+    x = as_float_array("x", x, ndim=2, shape=(n,))
+    y = as_float_array("y", y, ndim=2)
+    if y.shape[0] != x.shape[0]:
+        raise ValueError(f"x has {x.shape[0]} rows, y has {y.shape[0]}")
+    blocks = [(str(b), int(k)) for b, k in blocks]
+    if sum(k for _, k in blocks) != y.shape[1]:
+        raise ValueError(f"blocks {blocks} do not add up to y's {y.shape[1]} columns")
+    arr = policy.to_arrays()
+    means, covs = arr["means"], arr["covariances"]
+    K, D = means.shape
+    m = y.shape[1]
+    h = policy.responsibilities(x)                                  # (N, K)
+    X1 = np.concatenate([x, np.ones((x.shape[0], 1))], axis=1)
+    scale = max(1.0, float(np.mean(X1 ** 2)))
+    y_scale = np.maximum(np.var(y, axis=0), 1.0)
+    new_means = np.zeros((K, D + m))
+    new_covs = np.zeros((K, D + m, D + m))
+    for k in range(K):
+        w = h[:, k]
+        G = (X1 * w[:, None]).T @ X1 + reg * scale * np.eye(n + 1)
+        beta = np.linalg.solve(G, (X1 * w[:, None]).T @ y)          # (n + 1, m)
+        B, c = beta[:n].T, beta[n]
+        resid = y - X1 @ beta
+        R = (resid * w[:, None]).T @ resid / max(float(w.sum()), 1e-300)
+        R = 0.5 * (R + R.T) + reg * np.diag(y_scale)
+        mu, S = means[k], covs[k]
+        Sx, S_all_x = S[:n, :n], S[:, :n]                           # (n, n), (D, n)
+        new_means[k, :D] = mu
+        new_means[k, D:] = B @ mu[:n] + c
+        new_covs[k, :D, :D] = S
+        new_covs[k, :D, D:] = S_all_x @ B.T
+        new_covs[k, D:, :D] = B @ S_all_x.T
+        new_covs[k, D:, D:] = B @ Sx @ B.T + R
+    return GmrPolicy(arr["priors"], new_means, new_covs, n, blocks=list(policy.blocks) + blocks,
+                     goal=policy.goal, parameterization=policy.parameterization)

@@ -115,12 +115,17 @@ def _build_policy(spec: PolicySpec, base: Path | None):
     if spec.init == "seds":
         from dsrl_drake.policies.seds import fit_seds_demos
 
-        policy = fit_seds_demos(demos, spec.n_components, seed=spec.fit_seed,
-                                objective=spec.seds_objective)
+        extra = {} if spec.n_in is None else {"n_in": spec.n_in}
+        if spec.extra_names is not None:
+            extra["extra_names"] = tuple(spec.extra_names)
+        try:
+            policy = fit_seds_demos(demos, spec.n_components, seed=spec.fit_seed,
+                                    objective=spec.seds_objective,
+                                    default_stiffness=spec.default_stiffness, **extra)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"policy: {exc}") from None
         if spec.parameterization != policy.parameterization:
             policy = policy.with_parameterization(spec.parameterization)
-        if spec.default_stiffness is not None:
-            raise ConfigError("policy.default_stiffness is not supported with init: seds")
     else:
         extra = {} if spec.n_in is None else {"n_in": spec.n_in}
         if spec.extra_names is not None:
