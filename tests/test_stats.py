@@ -71,3 +71,44 @@ def test_verdicts():
     assert stats.verdict(0.2, (-0.3, 0.5)) == "undecided"
     assert stats.verdict(None, None) == "undecided"
     assert stats.verdict(0.5, (-0.5, -0.1), alternative="greater") == "no"
+
+
+def test_tost_paired_by_hand():
+    # d = (0.1, 0.2, 0.3): mean 0.2, sd 0.1, se 0.1 / sqrt(3); margin 0.5, alpha 0.05
+    import math
+
+    from scipy.stats import t as student
+
+    d = [0.1, 0.2, 0.3]
+    r = stats.tost_paired(d, margin=0.5)
+    se = 0.1 / math.sqrt(3)
+    assert r["mean"] == pytest.approx(0.2) and r["se"] == pytest.approx(se)
+    assert r["t_lower"] == pytest.approx(0.7 / se) and r["t_upper"] == pytest.approx(-0.3 / se)
+    assert r["p_upper"] == pytest.approx(student.cdf(-0.3 / se, 2))
+    assert r["p"] == pytest.approx(max(student.sf(0.7 / se, 2), student.cdf(-0.3 / se, 2)))
+    half = student.ppf(0.95, 2) * se
+    assert r["ci"] == pytest.approx((0.2 - half, 0.2 + half))
+    # equivalent <=> the 90 % CI inside (-margin, margin)
+    assert r["equivalent"] == (-0.5 < r["ci"][0] and r["ci"][1] < 0.5) == (r["p"] <= 0.05)
+    tight = stats.tost_paired(d, margin=0.25)                 # the CI reaches past 0.25
+    assert not tight["equivalent"] and tight["ci"][1] > 0.25
+    exact = stats.tost_paired([0.1, 0.1, 0.1], margin=0.2)    # no spread
+    assert exact["equivalent"] and exact["p"] < 1e-10
+    with pytest.raises(ValueError, match="margin"):
+        stats.tost_paired(d, margin=0.0)
+    with pytest.raises(ValueError, match="at least 2"):
+        stats.tost_paired([0.1], margin=1.0)
+    with pytest.raises(ValueError, match="finite"):
+        stats.tost_paired([0.1, float("nan")], margin=1.0)
+
+
+def test_tost_size_is_at_most_alpha_at_the_margin():
+    """Simulated: true mean exactly at the margin, equivalence declared in <= 5 %."""
+    rng = np.random.default_rng(7)
+    hits = sum(stats.tost_paired(rng.normal(0.3, 0.5, 10), margin=0.3)["equivalent"]
+               for _ in range(2000))
+    assert hits / 2000 <= 0.05 + 3 * (0.05 * 0.95 / 2000) ** 0.5
+    # and it has power when the true difference is 0 and the noise small
+    power = sum(stats.tost_paired(rng.normal(0.0, 0.1, 10), margin=0.3)["equivalent"]
+                for _ in range(500))
+    assert power / 500 > 0.95

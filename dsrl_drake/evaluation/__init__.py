@@ -32,7 +32,8 @@ _EXPORTS: dict[str, str] = {
                      "run_benchmark", "run_shape", "subsample", "summarize",
                      "summary_markdown"), "lasa"),
     **dict.fromkeys(("bootstrap_ci", "crossed_bootstrap_ci", "holm", "intersection_union",
-                     "sign_flip_test", "smallest_sign_flip_p", "verdict"), "stats"),
+                     "sign_flip_test", "smallest_sign_flip_p", "tost_paired", "verdict"),
+                    "stats"),
     **dict.fromkeys(("PHASES", "blade_depth", "blade_points", "deepest", "phase_means",
                      "surface_profile", "time_bins"), "digging"),
 }

@@ -11,7 +11,10 @@ evaluation beds), on beds shared by every policy (a crossed seeds x beds design)
   component test does (Berger 1982), ``p = max p_k``, no multiplicity correction;
 - :func:`bootstrap_ci` (one level) and :func:`crossed_bootstrap_ci` (seeds and beds
   resampled independently, the two-level bootstrap of a crossed design);
-- :func:`verdict`: ``"yes"`` / ``"no"`` / ``"undecided"`` from an adjusted p and a CI.
+- :func:`verdict`: ``"yes"`` / ``"no"`` / ``"undecided"`` from an adjusted p and a CI;
+- :func:`tost_paired`: the paired two one-sided tests (TOST) of equivalence within a
+  margin fixed beforehand (a speed lever that changes results at round-off must not
+  change them beyond it).
 
 Everything is numpy (no Drake), seeded, and deterministic for a given seed.
 """
@@ -25,7 +28,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["ALTERNATIVES", "bootstrap_ci", "crossed_bootstrap_ci", "holm",
-           "intersection_union", "sign_flip_test", "smallest_sign_flip_p", "verdict"]
+           "intersection_union", "sign_flip_test", "smallest_sign_flip_p", "tost_paired",
+           "verdict"]
 
 ALTERNATIVES = ("less", "greater", "two-sided")
 _MAX_EXACT = 20  # 2**20 sign patterns: exact up to 20 pairs
@@ -176,6 +180,58 @@ def verdict(p_adjusted: float | None, ci: tuple[float, float] | None, *,
         if (alternative == "less" and lo >= 0) or (alternative == "greater" and hi <= 0):
             return "no"
     return "undecided"
+
+
+def tost_paired(d: Sequence[float], margin: float, alpha: float = 0.05) -> dict[str, Any]:
+    """Paired equivalence test: two one-sided t-tests of ``|mean(d)| < margin``.
+
+    H0: ``mean <= -margin`` or ``mean >= margin``; each one-sided t-test (n - 1 degrees
+    of freedom) is run at level ``alpha`` and the p-value is the larger one (Schuirmann
+    1987). Equivalence is declared when ``p <= alpha``, which is the same as the
+    ``1 - 2 alpha`` t confidence interval of the mean lying inside ``(-margin, margin)``.
+
+    Parameters
+    ----------
+    d : array (n,), n >= 2
+        Paired differences (e.g. per bed: candidate - reference payload).
+    margin : float
+        Equivalence margin (> 0), fixed before the measurement.
+    alpha : float
+
+    Returns
+    -------
+    dict
+        ``mean``, ``se``, ``n``, ``t_lower`` / ``p_lower`` (H1: mean > -margin),
+        ``t_upper`` / ``p_upper`` (H1: mean < margin), ``p``, ``ci`` (the 1 - 2 alpha
+        interval), ``margin``, ``alpha``, ``equivalent`` (bool).
+    """
+    from scipy import stats
+
+    d = _finite_1d(d, "d")
+    if d.size < 2:
+        raise ValueError("tost_paired needs at least 2 paired differences")
+    if not margin > 0:
+        raise ValueError(f"margin must be > 0, got {margin}")
+    if not 0 < alpha < 0.5:
+        raise ValueError(f"alpha must be in (0, 0.5), got {alpha}")
+    n = d.size
+    mean = float(d.mean())
+    se = float(d.std(ddof=1) / np.sqrt(n))
+    df = n - 1
+    if se == 0.0:  # no spread: the mean is known exactly
+        p_lo = 0.0 if mean > -margin else 1.0
+        p_hi = 0.0 if mean < margin else 1.0
+        t_lo = t_hi = float("inf") if mean != 0 else 0.0
+        half = 0.0
+    else:
+        t_lo, t_hi = (mean + margin) / se, (mean - margin) / se
+        p_lo, p_hi = float(stats.t.sf(t_lo, df)), float(stats.t.cdf(t_hi, df))
+        half = float(stats.t.ppf(1 - alpha, df) * se)
+    p = max(p_lo, p_hi)
+    return {"mean": mean, "se": se, "n": int(n), "t_lower": float(t_lo), "p_lower": p_lo,
+            "t_upper": float(t_hi), "p_upper": p_hi, "p": p,
+            "ci": (mean - half, mean + half), "margin": float(margin), "alpha": float(alpha),
+            "equivalent": bool(p <= alpha)}
 
 
 def _check_level(level: float, n_boot: int) -> None:
