@@ -4,9 +4,10 @@ The digging policy of Rey Sec. 6 is an EM-fitted GMR whose field does not contra
 which is why its velocity exploration is held at 1 % (``fig16_17_digging.yaml``). A
 SEDS fit of the same demonstrations (position inputs; the pitch rate omega and the
 stiffness regressed on its Gaussians, ``fit_seds_demos(n_in=2, extra_names=["omega"],
-default_stiffness=s0)``) would be stable for any exploration (``StableNoise``). Before
-spending ~2 h of digging rollouts on it, this script checks, with no simulation, whether
-such a field can dig at all:
+default_stiffness=s0)``) keeps its position field stable for any exploration
+(``StableNoise``; the pitch rate and the stiffness get plain noise). Before spending ~2 h
+of digging rollouts on it, this script checks, with no simulation, whether such a field
+can dig at all:
 
 - the distance of each demonstration to the goal over time: SEDS's Lyapunov function is
   ``|x - x*|^2`` (Rey Eq. (19)-(20)), so every SEDS trajectory moves monotonically closer
@@ -103,11 +104,12 @@ def main(argv: list[str] | None = None) -> dict:
     res["verdict"] = (
         f"every demonstration first moves away from the goal (by {1e3 * rise.min():.0f}-"
         f"{1e3 * rise.max():.0f} mm), which no field with SEDS's Lyapunov function "
-        f"|x - x*|^2 can reproduce; the SEDS rollout's lowest point is x2 - goal = "
-        f"{low:.3f} m, the bed surface {surface:.3f} m (demonstrations down to "
+        f"|x - x*|^2 can reproduce; this fit's rollout goes down to x2 - goal = "
+        f"{low:.3f} m, the bed surface is at {surface:.3f} m (demonstrations down to "
         f"{min(res['demo_lowest_x2_m']):.3f} m, the EM rollout "
-        f"{res['fits']['em']['rollout_lowest_x2_m']:.3f} m): the SEDS policy "
-        f"{'reaches' if low < surface else 'does not reach'} the gravel")
+        f"{res['fits']['em']['rollout_lowest_x2_m']:.3f} m): this SEDS fit "
+        f"{'reaches' if low < surface else 'does not reach'} the gravel (one fit: "
+        f"N_G = {args.components}, MSE objective, seed {args.seed})")
     write_json(out / "summary.json", res)
     import matplotlib
 

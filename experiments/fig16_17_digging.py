@@ -62,22 +62,15 @@ def _smoke(reg: dict, out: Path) -> tuple[dict, str, dict, dict]:
     return reg, sha, scene, {"n_updates": 2, "pi2.n_rollouts": 2}
 
 
-def _write_readme(out: Path) -> None:
+def _write_readme(summary: dict) -> None:
+    """The claims table of ``summary`` into README.md (atomically) and on stdout."""
+    from dsrl_drake.core.io import write_text
     from dsrl_drake.runs.digging_claims import claims_markdown, replace_block
 
-    path = out / "summary.json"
-    if not path.is_file():
-        print(f"fig16_17_digging: no {path} (run the study first)", file=sys.stderr)
-        raise SystemExit(2)
-    block = claims_markdown(json.loads(path.read_text()))
+    block = claims_markdown(summary)
     readme = ROOT / "README.md"
-    try:
-        readme.write_text(replace_block(readme.read_text(), block))
-    except ValueError as e:
-        print(f"fig16_17_digging: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
+    write_text(readme, replace_block(readme.read_text(), block))
     print(block, end="")
-    return None
 
 
 def main(argv: list[str] | None = None) -> dict | None:
@@ -98,16 +91,13 @@ def main(argv: list[str] | None = None) -> dict | None:
     ap.add_argument("--smoke", action="store_true",
                     help="the study scaled down to the smoke scene (tests)")
     ap.add_argument("--readme", action="store_true",
-                    help="write the claims table of the study's summary.json into the "
-                         "README (between its digging markers) and print it; computes "
-                         "nothing")
+                    help="run the report stage (from the results there, no simulation) "
+                         "and write its claims table into the README (between its digging "
+                         "markers)")
     ap.add_argument("--force", action="store_true",
                     help="take over a study lock left by a process on another host "
                          "(default: refuse)")
     args = ap.parse_args(argv)
-    if args.readme:
-        return _write_readme(Path(args.out) if args.out else
-                             ROOT / "results" / "fig16_17_digging")
     try:
         reg, sha = load_preregistration(args.registration)
         out = Path(args.out) if args.out else Path("runs/fig16_17_digging_smoke") \
@@ -132,7 +122,10 @@ def main(argv: list[str] | None = None) -> dict | None:
                              budget=Budget(None if args.budget_minutes is None
                                            else 60.0 * args.budget_minutes),
                              overrides=overrides)
-        summary = study.run(stages, force=args.force)
+        summary = study.run(("report",) if args.readme else stages, force=args.force)
+        if args.readme:
+            _write_readme(summary)
+            return summary
     except (ConfigError, ValueError, FileNotFoundError, RunLockedError) as e:
         print(f"fig16_17_digging: {e}", file=sys.stderr)
         raise SystemExit(2) from None

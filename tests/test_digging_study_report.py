@@ -226,7 +226,9 @@ def test_claims_table_of_a_planted_study(tmp_path):
     row = next(r for r in lines if r.startswith("| from s0 = 100 N/m the final policy"))
     cells = [c.strip() for c in row.split("|")[1:-1]]
     # 1/256 = 0.00390625 -> "0.00391"; Holm over 4 claims: 4/256 = 0.015625 -> "0.0156"
-    assert cells[1] == "8 of 8" and cells[3] == "0.00391 (0.0156)" and cells[4] == "yes"
+    assert cells[1] == "8 of 8" and cells[3] == "p = 0.00391, Holm 0.0156" and \
+        cells[4] == "yes"
+    assert lines[0].startswith("| Rey Sec. 6 claim | seeds | our numbers: mean [95 % CI]")
     iut = next(r for r in lines if "beats every constant" in r and "100 N/m" in r)
     assert "binding constant s = 300 N/m" in iut and iut.endswith("| yes |")
     assert any(r.startswith("| Fig. 17: the constant-stiffness sweep") and
@@ -237,6 +239,12 @@ def test_claims_table_of_a_planted_study(tmp_path):
     md = claims_markdown(study_report(_study(tmp_path / "b", sweep, interim)))
     row = next(r for r in md.splitlines() if r.startswith("| from s0 = 100 N/m the final"))
     assert "| 5 of 8 |" in row and "| pending (CI alone: " in row
+    assert "(Holm when every claim has all its seeds)" in row
+    one = {k: v for k, v in finals.items() if k[1] == 0}               # 1 seed: no CI
+    (tmp_path / "c").mkdir()
+    md = claims_markdown(study_report(_study(tmp_path / "c", sweep, one)))
+    row = next(r for r in md.splitlines() if r.startswith("| from s0 = 100 N/m the final"))
+    assert "| 1 of 8 |" in row and "[" not in row and row.endswith("| pending |")
 
 
 def test_readme_shows_the_committed_study():
@@ -246,6 +254,18 @@ def test_readme_shows_the_committed_study():
     from dsrl_drake.runs.digging_claims import claims_markdown, readme_block
 
     root = Path(__file__).resolve().parent.parent
-    summary = json.loads((root / "results" / "fig16_17_digging" / "summary.json").read_text())
+    study = root / "results" / "fig16_17_digging"
+    summary = json.loads((study / "summary.json").read_text())
     assert readme_block((root / "README.md").read_text()) == claims_markdown(summary), \
         "run `python experiments/fig16_17_digging.py --readme`"
+    # and the summary is that of the committed runs (not a stale one)
+    done: dict[str, list[int]] = {}
+    for rd in sorted((study / "runs").glob("s0_*_seed*")):
+        if (rd / "summary.json").is_file():
+            s0, seed = rd.name[3:].split("_seed")
+            done.setdefault(s0, []).append(int(seed))
+    assert {k: sorted(v["seeds"]) for k, v in summary.get("learning", {}).items()} == \
+        {k: sorted(v) for k, v in done.items()}, "summary.json is stale: rerun --readme"
+    for s0, seeds in done.items():
+        for seed in seeds:
+            assert (study / "profile" / f"s0_{s0}_seed{seed}.json").is_file()

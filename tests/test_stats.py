@@ -92,8 +92,13 @@ def test_tost_paired_by_hand():
     assert r["equivalent"] == (-0.5 < r["ci"][0] and r["ci"][1] < 0.5) == (r["p"] <= 0.05)
     tight = stats.tost_paired(d, margin=0.25)                 # the CI reaches past 0.25
     assert not tight["equivalent"] and tight["ci"][1] > 0.25
-    exact = stats.tost_paired([0.1, 0.1, 0.1], margin=0.2)    # no spread
+    exact = stats.tost_paired([0.1, 0.1, 0.1], margin=0.2)    # no spread (sd ~1e-17)
     assert exact["equivalent"] and exact["p"] < 1e-10
+    zero = stats.tost_paired([0.0, 0.0], margin=0.2)          # sd exactly 0
+    assert zero["se"] == 0.0 and zero["equivalent"] and zero["p"] == 0.0
+    assert (zero["t_lower"], zero["t_upper"]) == (float("inf"), float("-inf"))
+    out = stats.tost_paired([0.5, 0.5], margin=0.2)            # exactly outside
+    assert not out["equivalent"] and out["p"] == 1.0 and out["t_upper"] == float("inf")
     with pytest.raises(ValueError, match="margin"):
         stats.tost_paired(d, margin=0.0)
     with pytest.raises(ValueError, match="at least 2"):

@@ -22,6 +22,7 @@ Everything is numpy (no Drake), seeded, and deterministic for a given seed.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -188,7 +189,7 @@ def tost_paired(d: Sequence[float], margin: float, alpha: float = 0.05) -> dict[
     H0: ``mean <= -margin`` or ``mean >= margin``; each one-sided t-test (n - 1 degrees
     of freedom) is run at level ``alpha`` and the p-value is the larger one (Schuirmann
     1987). Equivalence is declared when ``p <= alpha``, which is the same as the
-    ``1 - 2 alpha`` t confidence interval of the mean lying inside ``(-margin, margin)``.
+    ``1 - 2 alpha`` t confidence interval of the mean lying inside ``[-margin, margin]``.
 
     Parameters
     ----------
@@ -221,7 +222,8 @@ def tost_paired(d: Sequence[float], margin: float, alpha: float = 0.05) -> dict[
     if se == 0.0:  # no spread: the mean is known exactly
         p_lo = 0.0 if mean > -margin else 1.0
         p_hi = 0.0 if mean < margin else 1.0
-        t_lo = t_hi = float("inf") if mean != 0 else 0.0
+        t_lo = math.copysign(math.inf, mean + margin) if mean != -margin else 0.0
+        t_hi = math.copysign(math.inf, mean - margin) if mean != margin else 0.0
         half = 0.0
     else:
         t_lo, t_hi = (mean + margin) / se, (mean - margin) / se

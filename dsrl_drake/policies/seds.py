@@ -596,8 +596,9 @@ def regress_outputs(policy, x, y, blocks, *, reg: float = 1e-9):
     blocks : sequence of (name, size)
         Names and sizes of the new blocks, sizes summing to m.
     reg : float
-        Ridge added to the weighted normal equations and to ``R_k``, relative to the
-        data's scale.
+        Ridge on the slopes ``B_k`` (not the intercept) in the weighted normal equations,
+        and added to ``R_k``, relative to the data's scale. A component with no weight on
+        the data gets the unweighted regression.
 
     Returns
     -------
@@ -624,13 +625,16 @@ def regress_outputs(policy, x, y, blocks, *, reg: float = 1e-9):
     y_scale = np.maximum(np.var(y, axis=0), 1.0)
     new_means = np.zeros((K, D + m))
     new_covs = np.zeros((K, D + m, D + m))
+    ridge = reg * scale * np.diag(np.r_[np.ones(n), 0.0])          # the intercept is free
     for k in range(K):
         w = h[:, k]
-        G = (X1 * w[:, None]).T @ X1 + reg * scale * np.eye(n + 1)
+        if w.sum() < 1e-9 * x.shape[0]:           # no data near the component: the mean
+            w = np.full(x.shape[0], 1.0)
+        G = (X1 * w[:, None]).T @ X1 + ridge
         beta = np.linalg.solve(G, (X1 * w[:, None]).T @ y)          # (n + 1, m)
         B, c = beta[:n].T, beta[n]
         resid = y - X1 @ beta
-        R = (resid * w[:, None]).T @ resid / max(float(w.sum()), 1e-300)
+        R = (resid * w[:, None]).T @ resid / float(w.sum())
         R = 0.5 * (R + R.T) + reg * np.diag(y_scale)
         mu, S = means[k], covs[k]
         Sx, S_all_x = S[:n, :n], S[:, :n]                           # (n, n), (D, n)

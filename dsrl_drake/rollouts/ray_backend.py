@@ -111,8 +111,10 @@ class RayBackend(ChunkedBackend):
     preload : str, path or None
         Native allocator preloaded into the actors, as for the process pool
         (:func:`~dsrl_drake.rollouts.parallel.resolve_preload`): ``"auto"`` (default)
-        jemalloc when this machine has it (``DSRL_PRELOAD`` overrides) for a local Ray
-        instance (``address=None``), nothing when joining a cluster; ``None`` off.
+        jemalloc when this machine has it (``DSRL_PRELOAD`` overrides) for a Ray
+        instance this backend starts here (``address=None`` or ``"local"``, Ray not yet
+        initialized), nothing when joining an existing instance or a cluster; ``None``
+        off.
         It goes in the actors' ``runtime_env`` (``env_vars: LD_PRELOAD``), merged
         with a job-level ``runtime_env``; on a cluster the library must exist at
         the same path on every node (else the dynamic loader ignores it with a
@@ -171,11 +173,12 @@ class RayBackend(ChunkedBackend):
         self.cpus_per_worker = float(cpus_per_worker)
         self.sys_path = tuple(os.fspath(p) for p in sys_path)
         self.start_timeout = None if start_timeout is None else float(start_timeout)
-        if address is not None and isinstance(preload, str) and preload.strip() == "auto":
+        local = self._owns_ray and address in (None, "local")
+        if not local and isinstance(preload, str) and preload.strip() == "auto":
             # joining a cluster: the library would have to exist on every node
-            lib, note = None, ("preload: 'auto' preloads into a local Ray instance only; "
-                               "pass preload='jemalloc' (or a path present on every node) "
-                               "to preload on a cluster")
+            lib, note = None, ("preload: 'auto' preloads into a Ray instance this backend "
+                               "starts on this machine only; pass preload='jemalloc' (or a "
+                               "path present on every node) to preload on a cluster")
         else:
             lib, note = resolve_preload(preload)
         #: The library preloaded into the actors (None: the default allocator).

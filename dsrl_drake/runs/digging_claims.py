@@ -34,15 +34,17 @@ def _g(v: Any, digits: int = 3) -> str:
     return f"{v:.{digits}g}" if abs(v) < 1e4 else f"{v:.0f}"
 
 
-def _ci(ci: Any) -> str:
-    return "" if not ci or ci[0] is None else f" [{_g(ci[0])}, {_g(ci[1])}]"
+def _ci(ci: Any, n: int = 2) -> str:
+    """`` [lo, hi]``; nothing for a missing CI or one from fewer than 2 seeds (a
+    bootstrap over one seed has zero width: no evidence)."""
+    return "" if not ci or ci[0] is None or n < 2 else f" [{_g(ci[0])}, {_g(ci[1])}]"
 
 
-def _change(ph: dict) -> str:
+def _change(ph: dict, n: int) -> str:
     ch = [c for c in ph["per_seed_change"] if c is not None]
     if not ch:
         return ""
-    return f" (change {_g(sum(ch) / len(ch))}{_ci(ph['change_ci'])})"
+    return f" (change {_g(sum(ch) / len(ch))}{_ci(ph['change_ci'], n)})"
 
 
 def _claim_name(test_id: str) -> str:
@@ -50,18 +52,22 @@ def _claim_name(test_id: str) -> str:
     return _CLAIMS.get(head, test_id).format(s0=s0)
 
 
+def _n_seeds(summary: dict, test_id: str) -> int:
+    d = (summary.get("learning") or {}).get(test_id.rpartition("_")[2])
+    return 0 if d is None else int(d["n_seeds"])
+
+
 def _seeds(summary: dict, test_id: str) -> str:
-    s0 = test_id.rpartition("_")[2]
-    d = (summary.get("learning") or {}).get(s0)
-    if d is None:
-        return "0"
-    return f"{d['n_seeds']} of {d['n_registered']}"
+    n_reg = summary.get("n_registered_seeds")
+    return f"{_n_seeds(summary, test_id)} of {'?' if n_reg is None else n_reg}"
 
 
-def _verdict(t: dict, gated: bool = False) -> str:
+def _verdict(t: dict, n_seeds: int, gated: bool = False) -> str:
     v = t.get("verdict_gated" if gated else "verdict", "pending")
-    if v == "pending" and t.get("provisional"):
+    if v == "pending" and t.get("provisional") and n_seeds >= 2:
         return f"pending (CI alone: {t['provisional']})"
+    if v == "undecided" and t.get("reason"):
+        return f"undecided ({t['reason']})"
     return v
 
 
@@ -79,8 +85,9 @@ def claims_markdown(summary: dict[str, Any]) -> str:
         Markdown, ending with a newline; numbers are total costs (Rey Eq. (35)) unless
         a row says otherwise; "final - X" is a seed's mean over the evaluation beds.
     """
-    rows = ["| Rey Sec. 6 claim | seeds | our numbers: mean [95 % CI] | p (Holm) | verdict |",
-            "|---|---|---|---|---|"]
+    level = summary.get("ci_level", 0.95)
+    rows = [f"| Rey Sec. 6 claim | seeds | our numbers: mean [{100 * level:g} % CI] | "
+            f"p (Holm-adjusted) | verdict |", "|---|---|---|---|---|"]
     sweep = summary.get("sweep") or []
     best = summary.get("best_constant")
     if sweep and best:
@@ -99,40 +106,45 @@ def claims_markdown(summary: dict[str, Any]) -> str:
     for tid, t in tests.items():
         if "components" in t:                                   # intersection-union
             nums = "—"
+            n = _n_seeds(summary, tid)
             if t.get("binding_constant") is not None:
                 comp = t["components"][f"{t['binding_constant']:g}"]
                 nums = (f"binding constant s = {_g(t['binding_constant'])} N/m: final - "
-                        f"constant {_g(comp['mean_difference'])}{_ci(comp['ci'])}")
-            p = "—" if t.get("p") is None else f"{_g(t['p'])} (IUT)"
+                        f"constant {_g(comp['mean_difference'])}{_ci(comp['ci'], n)}")
+            p = "—" if t.get("p") is None else f"p = {_g(t['p'])} (IUT, no adjustment)"
             rows.append(f"| {_claim_name(tid)} | {_seeds(summary, tid)} | {nums} | {p} | "
-                        f"{_verdict(t, gated=True)} |")
+                        f"{_verdict(t, n, gated=True)} |")
             continue
         if not t.get("n_seeds"):
-            rows.append(f"| {_claim_name(tid)} | 0 | — | — | pending |")
+            rows.append(f"| {_claim_name(tid)} | {_seeds(summary, tid)} | — | — | pending |")
             continue
         ref = "initial" if t["reference"] == "initial" else \
             f"best constant ({_g((summary.get('best_constant') or {}).get('s'))} N/m)"
-        nums = f"final - {ref}: {_g(t['mean_difference'])}{_ci(t.get('ci'))}"
-        p = _g(t.get("p"))
-        if t.get("p_holm") is not None:
-            p = f"{p} ({_g(t['p_holm'])})"
+        n = int(t["n_seeds"])
+        nums = f"final - {ref}: {_g(t['mean_difference'])}{_ci(t.get('ci'), n)}"
+        p = f"p = {_g(t.get('p'))}"
+        p += f", Holm {_g(t['p_holm'])}" if t.get("p_holm") is not None else \
+            " (Holm when every claim has all its seeds)"
         rows.append(f"| {_claim_name(tid)} | {_seeds(summary, tid)} | {nums} | {p} | "
-                    f"{_verdict(t)} |")
+                    f"{_verdict(t, n)} |")
     for tid, d in (summary.get("descriptive") or {}).items():
         word = "rises" if d["direction"] == "greater" else "falls"
         s0 = tid.rpartition("_")[2]
+        n = int(d["n_seeds"])
         rows.append(
             f"| descriptive, from s0 = {s0} N/m: {d['quantity']} {word} | "
-            f"{d['n_seeds']} | {_g(d['initial'])} -> {_g(d['final'])}; change "
+            f"{n} of {summary.get('n_registered_seeds', '?')} | {_g(d['initial'])} -> "
+            f"{_g(d['final'])}; change "
             f"{_g(sum(d['per_seed_change']) / len(d['per_seed_change']))}"
-            f"{_ci(d.get('ci_change'))} | {_g(d.get('p_unadjusted'))} (no Holm) | "
+            f"{_ci(d.get('ci_change'), n)} | p = {_g(d.get('p_unadjusted'))} (not adjusted) | "
             f"{'yes' if d['holds_on_mean'] else 'no'} on the mean |")
     for s0, d in (summary.get("learning") or {}).items():
         a = d.get("attribution")
         if a:
             rows.append(
                 f"| exploratory: share of the cost change due to the stiffness block "
-                f"(from s0 = {s0} N/m, attribution beds) | {a['n_seeds']} | total change "
+                f"(from s0 = {s0} N/m, attribution beds) | {a['n_seeds']} of "
+                f"{summary.get('n_registered_seeds', '?')} | total change "
                 f"{_g(a['total'])} = stiffness {_g(a['shapley_stiffness'])} + trajectory "
                 f"{_g(a['shapley_trajectory'])} (Shapley) | — | — |")
     for s0, d in (summary.get("stiffness_profile") or {}).items():
@@ -145,7 +157,7 @@ def claims_markdown(summary: dict[str, Any]) -> str:
         rows.append(
             f"| exploratory: stiffness along the scoop from s0 = {s0} N/m (N/m; the blade in "
             f"the gravel from {_g(fin['entry_s'])} s to {_g(fin['exit_s'])} s) | "
-            f"{d['n_seeds']} | {parts} | — | — |")
+            f"{d['n_seeds']} of {summary.get('n_registered_seeds', '?')} | {parts} | — | — |")
     return "\n".join(rows) + "\n"
 
 
@@ -160,7 +172,7 @@ def readme_block(text: str) -> str:
     """The part of ``text`` between :data:`BEGIN` and :data:`END` (without the newline
     after :data:`BEGIN`)."""
     i, j = _span(text)
-    return text[i + len(BEGIN) + 1:j - len(END)]
+    return text[i + len(BEGIN):j - len(END)].lstrip("\r\n")
 
 
 def _span(text: str) -> tuple[int, int]:

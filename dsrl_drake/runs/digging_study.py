@@ -792,7 +792,8 @@ def study_report(study: DiggingStudy) -> dict:
         if p.is_file():
             sweep[float(s)] = _stamped(p, study.sha)
     svals = sorted(sweep)
-    summary: dict[str, Any] = {"registration": study.sha, "alpha": alpha,
+    summary: dict[str, Any] = {"registration": study.sha, "alpha": alpha, "ci_level": level,
+                               "n_registered_seeds": len(reg["learning"]["seeds"]),
                                "complete": False, "stages": _read(out / "stages.json")}
     if (out / "variance.json").is_file():
         v = _stamped(out / "variance.json", study.sha)

@@ -122,7 +122,7 @@ def _build_policy(spec: PolicySpec, base: Path | None):
             policy = fit_seds_demos(demos, spec.n_components, seed=spec.fit_seed,
                                     objective=spec.seds_objective,
                                     default_stiffness=spec.default_stiffness, **extra)
-        except (TypeError, ValueError) as exc:
+        except ValueError as exc:
             raise ConfigError(f"policy: {exc}") from None
         if spec.parameterization != policy.parameterization:
             policy = policy.with_parameterization(spec.parameterization)
