@@ -151,3 +151,24 @@ def test_readme_shows_the_committed_benchmarks():
     block = readme_block((ROOT / "README.md").read_text())
     assert block is not None, "README has no <!-- bench:start --> ... <!-- bench:end --> block"
     assert block == render(data), "README benchmark block: paste python -m benchmarks.report"
+
+
+def test_digging_step_equivalence_smoke(tmp_path):
+    """The step-size equivalence study runs on the smoke scene: beds re-settled per step,
+    the TOST of the stored per-bed pairs, the larger step faster per episode."""
+    import numpy as np
+
+    from benchmarks import digging_step
+
+    res = digging_step.main(["--smoke", "--workers", "1", "--stiffness", "250",
+                             "--out", str(tmp_path / "step.json")])
+    assert json.loads((tmp_path / "step.json").read_text())["margins"] == \
+        {"payload": 0.3, "total": 0.15}
+    ref, cand = res["runs"]
+    assert (ref["dt"], cand["dt"]) == (0.005, 0.01) and ref["beds"] != cand["beds"]
+    t = res["tests"]["10ms"]["250"]
+    for q in ("payload", "total"):
+        d = np.subtract(cand["s"]["250"][q], ref["s"]["250"][q])
+        assert t[q]["mean"] == pytest.approx(d.mean(), abs=1e-12)
+        assert t[q]["margin"] == digging_step.MARGINS[q]
+    assert t["rtf_ratio"] > 1.2                   # half the steps per episode
