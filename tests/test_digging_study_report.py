@@ -199,6 +199,13 @@ def test_stiffness_profile_of_a_planted_scoop():
     with pytest.raises(ValueError, match="disagree"):
         stiffness_profile(x, K[:, :1], {7: flat[0.1]}, [7], goal=goal, dt=dt, s0=100,
                           seed=0, blade=np.zeros((1, 2)))
+    # the README row of it
+    from dsrl_drake.runs.digging_claims import claims_markdown
+
+    md = claims_markdown({"n_registered_seeds": 8, "stiffness_profile": {"100": summ}})
+    row = md.splitlines()[-1]
+    assert row.startswith("| exploratory: stiffness along the scoop from s0 = 100 N/m")
+    assert "| 2 of 8 |" in row and "in the gravel 100 -> 300 (change 200 [200, 200])" in row
 
 
 def test_one_study_process_per_directory(tmp_path):

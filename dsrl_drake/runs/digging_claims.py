@@ -87,7 +87,7 @@ def claims_markdown(summary: dict[str, Any]) -> str:
     """
     level = summary.get("ci_level", 0.95)
     rows = [f"| Rey Sec. 6 claim | seeds | our numbers: mean [{100 * level:g} % CI] | "
-            f"p (Holm-adjusted) | verdict |", "|---|---|---|---|---|"]
+            f"p | verdict |", "|---|---|---|---|---|"]
     sweep = summary.get("sweep") or []
     best = summary.get("best_constant")
     if sweep and best:
@@ -148,9 +148,9 @@ def claims_markdown(summary: dict[str, Any]) -> str:
                 f"{_g(a['total'])} = stiffness {_g(a['shapley_stiffness'])} + trajectory "
                 f"{_g(a['shapley_trajectory'])} (Shapley) | — | — |")
     for s0, d in (summary.get("stiffness_profile") or {}).items():
-        ph = d["phases"]
+        ph, n = d["phases"], int(d["n_seeds"])
         parts = "; ".join(
-            f"{name} {_g(ph[key]['initial'])} -> {_g(ph[key]['final'])}{_change(ph[key])}"
+            f"{name} {_g(ph[key]['initial'])} -> {_g(ph[key]['final'])}{_change(ph[key], n)}"
             for key, name in (("approach", "approach"), ("in_gravel", "in the gravel"),
                               ("after", "after")))
         fin = d["final"]
