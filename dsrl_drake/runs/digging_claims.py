@@ -40,11 +40,15 @@ def _ci(ci: Any, n: int = 2) -> str:
     return "" if not ci or ci[0] is None or n < 2 else f" [{_g(ci[0])}, {_g(ci[1])}]"
 
 
+def _mean(v: list) -> str:
+    v = [x for x in v if x is not None]
+    return _g(sum(v) / len(v)) if v else "—"
+
+
 def _change(ph: dict, n: int) -> str:
-    ch = [c for c in ph["per_seed_change"] if c is not None]
-    if not ch:
+    if all(c is None for c in ph["per_seed_change"]):
         return ""
-    return f" (change {_g(sum(ch) / len(ch))}{_ci(ph['change_ci'], n)})"
+    return f" (change {_mean(ph['per_seed_change'])}{_ci(ph['change_ci'], n)})"
 
 
 def _claim_name(test_id: str) -> str:
@@ -134,8 +138,7 @@ def claims_markdown(summary: dict[str, Any]) -> str:
         rows.append(
             f"| descriptive, from s0 = {s0} N/m: {d['quantity']} {word} | "
             f"{n} of {summary.get('n_registered_seeds', '?')} | {_g(d['initial'])} -> "
-            f"{_g(d['final'])}; change "
-            f"{_g(sum(d['per_seed_change']) / len(d['per_seed_change']))}"
+            f"{_g(d['final'])}; change {_mean(d['per_seed_change'])}"
             f"{_ci(d.get('ci_change'), n)} | p = {_g(d.get('p_unadjusted'))} (not adjusted) | "
             f"{'yes' if d['holds_on_mean'] else 'no'} on the mean |")
     for s0, d in (summary.get("learning") or {}).items():
