@@ -34,21 +34,11 @@ import numpy as np
 from dsrl_drake.core.io import write_json
 from dsrl_drake.demos import load_demonstrations
 from dsrl_drake.policies import GmrPolicy
+from dsrl_drake.policies.gmr import rollout
 from dsrl_drake.policies.seds import check_seds_conditions, fit_seds_demos
 from dsrl_drake.resources import resource_path
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def rollout(policy: GmrPolicy, x0: np.ndarray, dt: float, n: int) -> np.ndarray:
-    """Euler reference rollout of ``[x1, x2, phi]`` (goal-centred), ``(n + 1, 3)``."""
-    x = np.array(x0, dtype=float)
-    path = [x.copy()]
-    for _ in range(n):
-        y = policy(x[:2])
-        x = x + dt * y[:3]
-        path.append(x.copy())
-    return np.array(path)
 
 
 def main(argv: list[str] | None = None) -> dict:
